@@ -1,4 +1,5 @@
-"""Per-tick latency of the exported step, 1 thread: onnxruntime fp32 vs int16x8 QDQ vs the torch step.
+"""Per-tick latency of the exported step, 1 thread: onnxruntime fp32 vs the integer int16x8 graph (step_int8.onnx)
+vs the float-QDQ variant vs the torch step.
 
     .venv/bin/python benchmarks/export_latency.py [--checkpoint C] [--export-dir DIR] [--ticks 2000]
 
@@ -29,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from encoder_export.calibration import tactile_streams  # noqa: E402
 from encoder_export.firmware_image import read_image  # noqa: E402
 from encoder_export.integer_kernel import IntegerStep, quantize_input  # noqa: E402
-from encoder_export.parity import ort_session  # noqa: E402
+from encoder_export.parity import ort_session, zero_states  # noqa: E402
 from tacmamba import EncoderConfig  # noqa: E402
 
 
@@ -41,7 +42,7 @@ def _stats(ts):
 def bench_ort(path, enc, x, warmup):
     sess = ort_session(path, threads=1)
     names = [i.name for i in sess.get_inputs()]
-    st = [s.numpy() for s in enc.init_state(1).tensors()]
+    st = zero_states(sess)
     ts = []
     for t in range(x.shape[0]):
         feed = dict(zip(names, [x[t:t + 1]] + st))
@@ -104,7 +105,8 @@ def main(argv=None) -> int:
     x = tactile_streams(1, args.ticks, enc.config.n_channels, seed=42)[0]
     res = {
         "onnxruntime_fp32": bench_ort(d / "step_fp32.onnx", enc, x, args.warmup),
-        "onnxruntime_int8_qdq": bench_ort(d / "step_int8.onnx", enc, x, args.warmup),
+        "onnxruntime_int8_integer": bench_ort(d / "step_int8.onnx", enc, x, args.warmup),
+        "onnxruntime_qdq_float": bench_ort(d / "step_qdq_float.onnx", enc, x, args.warmup),
         "torch_step": bench_torch(enc, x, args.warmup),
         "numpy_integer_kernel": bench_kernel(read_image(d / "tacmamba.fwimg"), x, args.warmup, min(args.ticks, 500)),
     }
@@ -116,9 +118,12 @@ def main(argv=None) -> int:
            "onnxruntime": ort.__version__, "torch": torch.__version__,
            "cpu": platform.processor() or platform.machine(),
            "cpu_count": os.cpu_count(), "results": res,
-           "int8_vs_fp32_median_ratio": res["onnxruntime_int8_qdq"]["median_us"] / res["onnxruntime_fp32"]["median_us"],
-           "note": "the QDQ model runs its Quantize/Dequantize nodes as float ops on the CPU provider; it shows what "
-                   "onnxruntime computes, its speed is not the firmware's (see firmware_sim for MCU timing)"}
+           "int8_vs_fp32_median_ratio": (res["onnxruntime_int8_integer"]["median_us"]
+                                         / res["onnxruntime_fp32"]["median_us"]),
+           "note": "step_int8.onnx computes the firmware's integer arithmetic as ~800 small int64 nodes (rounding "
+                   "shifts as Mod/Sub/Div, table lookups as Gather), and the float-QDQ variant runs its "
+                   "Quantize/Dequantize nodes as float ops; both show what onnxruntime computes, their speed is "
+                   "not the firmware's (see firmware_sim for MCU timing)"}
     od = Path(args.out)
     od.mkdir(parents=True, exist_ok=True)
     (od / "export_latency.json").write_text(json.dumps(out, indent=2) + "\n")

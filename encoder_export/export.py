@@ -20,8 +20,9 @@ from .firmware_image import image_crc32, write_c_header, write_image
 from .firmware_profile import FirmwareProfile, check_config, state_bytes
 from .integer_kernel import IntegerStep
 from .onnx_fp32 import export_fp32, op_types
+from .onnx_integer import export_integer
 from .onnx_qdq import export_qdq
-from .parity import fp32_parity, int8_parity, integer_parity, ort_session
+from .parity import fp32_parity, int8_parity, integer_parity, onnx_vs_kernel_lsb, ort_session
 from .quantize import quantize_encoder
 from .readout_eval import accuracy_drop
 
@@ -47,7 +48,9 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
                calib_streams: int = 6, calib_ticks: int = 10000, seed: int = 0, eval_episodes: int = 4,
                eval_ticks: int = 5000, ssm_state_bits: int = 16,
                profile: FirmwareProfile | None = None, progress: bool = True, log=print) -> dict:
-    """Write step_fp32.onnx, step_int8.onnx, tacmamba.fwimg, tacmamba_weights.h, export_report.json to out_dir."""
+    """Write step_fp32.onnx, step_int8.onnx (the integer graph, bit-exact with the firmware kernel),
+    step_qdq_float.onnx (float QDQ variant for converters), tacmamba.fwimg, tacmamba_weights.h,
+    export_report.json to out_dir."""
     t0 = time.time()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -71,26 +74,34 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
     blob = write_image(img_path, image)
     write_c_header(hdr_path, image, blob)
 
-    log("[3/6] exporting fp32 ONNX (torch.onnx.export) and the int16x8 QDQ ONNX")
-    fp32_path, int8_path = out / "step_fp32.onnx", out / "step_int8.onnx"
+    log("[3/6] exporting fp32 ONNX (torch.onnx.export), the integer int16x8 ONNX and the float-QDQ variant")
+    fp32_path, int8_path, qdq_path = out / "step_fp32.onnx", out / "step_int8.onnx", out / "step_qdq_float.onnx"
     m32 = export_fp32(encoder, fp32_path)
-    m8 = export_qdq(image, int8_path)
+    m8 = export_integer(image, int8_path)
+    mq = export_qdq(image, qdq_path)
 
     test = tactile_streams(1, ticks, cfg.n_channels, seed=5000 + seed)[0]
     log(f"[4/6] fp32 parity: onnxruntime vs torch step over {ticks} ticks")
     p32, float_roll = fp32_parity(ort_session(fp32_path), encoder, test, progress)
     log(f"      max relative state error {p32['max_rel_state_err']:.3g}")
-    log(f"[5/6] int8 parity: QDQ onnxruntime and integer kernel vs float over {ticks} ticks")
-    p8, f_int8 = int8_parity(ort_session(int8_path), encoder, test, float_roll, progress)
+    log(f"[5/6] int8 parity: integer ONNX, float-QDQ ONNX and integer kernel vs float; ONNX vs kernel in LSB "
+        f"({ticks} ticks)")
     kernel = IntegerStep(image)
+    sess8 = ort_session(int8_path)
+    p8, f_int8 = int8_parity(sess8, encoder, test, float_roll, progress, kernel=kernel)
+    pq, _ = int8_parity(ort_session(qdq_path), encoder, test, float_roll, progress)
+    pq.pop("_trajectory")
     pint = integer_parity(kernel, encoder, test, float_roll, f_int8, progress)
+    lsb = onnx_vs_kernel_lsb(sess8, kernel, test, progress)
     log(f"      int8 ONNX: state rel err {p8['state_rel_err']:.4f}, cosine {p8['state_cosine']:.6f}; "
-        f"integer kernel: {pint['state_rel_err']:.4f}")
+        f"integer kernel: {pint['state_rel_err']:.4f}; ONNX vs kernel max |diff| feature "
+        f"{lsb['feature_lsb']['max']} LSB, state {lsb['state_lsb']['max']} LSB; float-QDQ variant "
+        f"{pq['state_rel_err']:.4f}")
 
     acc = None
     if checkpoint is not None:
         log(f"[6/6] readout accuracy, float vs int8 ONNX ({eval_episodes} test episodes)")
-        acc = accuracy_drop(encoder, ort_session(int8_path), kernel, extra, n_test=eval_episodes, seed=seed,
+        acc = accuracy_drop(encoder, sess8, kernel, extra, n_test=eval_episodes, seed=seed,
                             length=eval_ticks, progress=progress)
         log(f"      accuracy float {acc['accuracy_float']:.4f}, int8 {acc['accuracy_int8_onnx']:.4f}, "
             f"drop {acc['accuracy_drop_points']:.2f} points")
@@ -109,7 +120,16 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
             "int8": {"file": int8_path.name, "bytes": int8_path.stat().st_size, "ops": op_types(m8),
                      "state_rel_err_5000": p8["state_rel_err"], "state_cosine_5000": p8["state_cosine"],
                      "details": p8, "ssm_state_bits": ssm_state_bits,
-                     "scheme": "int8 per-output-channel weights, int16 activations (QDQ, own graph)"},
+                     "scheme": "int8 per-output-channel weights, int16 activations, integer arithmetic of "
+                               "QUANTIZATION.md (own graph, onnx_integer.py); Q/DQ at the boundaries",
+                     "vs_integer_kernel_lsb": lsb,
+                     "inputs": [i.name for i in m8.graph.input], "outputs": [o.name for o in m8.graph.output]},
+            "qdq_float": {"file": qdq_path.name, "bytes": qdq_path.stat().st_size, "ops": op_types(mq),
+                          "state_rel_err_5000": pq["state_rel_err"], "state_cosine_5000": pq["state_cosine"],
+                          "details": pq,
+                          "scheme": "float QDQ variant (QuantizeLinear/DequantizeLinear around float ops, float "
+                                    "states) for converters that pattern-match QDQ; not bit-exact with the "
+                                    "firmware (onnx_qdq.py)"},
         },
         "integer_kernel": pint,
         "firmware_image": {"file": img_path.name, "bytes": len(blob), "crc32": f"{image_crc32(blob):08x}",
@@ -164,12 +184,20 @@ def report_markdown(r: dict) -> str:
         "|---|---|---|---|---|---|",
         f"| fp32 ONNX vs torch step | {fp['file']} | {fp['bytes']} | max {fp['max_rel_state_err_5000']:.2e} | - | "
         f"{fp['max_rel_state_err_5000']:.2e} |",
-        f"| int8/int16 QDQ ONNX vs float | {i8['file']} | {i8['bytes']} | {i8['state_rel_err_5000']:.4f} | "
+        f"| int8/int16 integer ONNX vs float | {i8['file']} | {i8['bytes']} | {i8['state_rel_err_5000']:.4f} | "
         f"{i8['state_cosine_5000']:.6f} | {i8['details']['state_rel_err_max_over_ticks']:.4f} |",
         f"| integer kernel (numpy) vs float | {r['firmware_image']['file']} | {r['firmware_image']['bytes']} | "
         f"{ik['state_rel_err']:.4f} | {ik['state_cosine']:.6f} | {ik['state_rel_err_max_over_ticks']:.4f} |",
     ]
+    qf = r["onnx"].get("qdq_float")
+    if qf:
+        rows.append(f"| float-QDQ variant vs float | {qf['file']} | {qf['bytes']} | {qf['state_rel_err_5000']:.4f} | "
+                    f"{qf['state_cosine_5000']:.6f} | {qf['details']['state_rel_err_max_over_ticks']:.4f} |")
+    lsb = i8["vs_integer_kernel_lsb"]
     lines = [f"# Export report ({r['source']})", "", *rows, "",
+             f"{i8['file']} vs the integer kernel over {lsb['ticks']} free-running ticks: feature |diff| max "
+             f"{lsb['feature_lsb']['max']} LSB (median {lsb['feature_lsb']['median']:g}), state |diff| max "
+             f"{lsb['state_lsb']['max']} LSB.", "",
              f"MACs/tick {r['macs_per_tick']}, state {r['state_bytes_int16']} B (int16; firmware RAM incl. int64 "
              f"RevIN {r['firmware_state_bytes']} B), int8 weights {r['weight_bytes_int8']} B, image CRC-32 "
              f"{r['firmware_image']['crc32']}.", ""]

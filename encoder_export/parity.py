@@ -1,7 +1,10 @@
-"""Rollout comparisons over long tactile streams: ONNX fp32 vs torch, int8 QDQ vs float, integer kernel vs float.
+"""Rollout comparisons over long tactile streams: ONNX fp32 vs torch, quantized ONNX vs float, integer kernel
+vs float, and quantized ONNX vs the integer kernel in LSB.
 
 Metrics (per the issue): relative state error ||s_q - s_f|| / ||s_f|| and cosine of the concatenated SSM
 states of all layers after the last tick; the fp32 check takes the max over ticks and state tensors.
+The quantized ONNX (`step_int8.onnx`, onnx_integer.py) carries the firmware's integer states; they are
+dequantized with the image's scales for the comparison with the float step.
 """
 
 from __future__ import annotations
@@ -49,10 +52,27 @@ def torch_rollout(encoder: TacMambaEncoder, x: np.ndarray, progress: bool = Fals
     return np.stack(feats), states
 
 
-def ort_rollout(sess: ort.InferenceSession, encoder: TacMambaEncoder, x: np.ndarray, progress: bool = False,
+_ORT_DTYPES = {"tensor(float)": np.float32, "tensor(double)": np.float64, "tensor(int64)": np.int64,
+               "tensor(int32)": np.int32, "tensor(int16)": np.int16}
+
+
+def zero_states(sess: ort.InferenceSession) -> list[np.ndarray]:
+    """The initial (all-zero) state tensors of a step model, in its input order after `x`, in the model's own
+    shapes and dtypes (float for step_fp32.onnx, the firmware's integers for step_int8.onnx)."""
+    out = []
+    for i in sess.get_inputs()[1:]:
+        if i.type not in _ORT_DTYPES or not all(isinstance(d, int) for d in i.shape):
+            raise ValueError(f"state input {i.name!r}: unsupported type {i.type} or symbolic shape {i.shape}")
+        out.append(np.zeros(i.shape, _ORT_DTYPES[i.type]))
+    return out
+
+
+def ort_rollout(sess: ort.InferenceSession, encoder: TacMambaEncoder | None, x: np.ndarray, progress: bool = False,
                 desc: str = "onnxruntime"):
+    """x (L, C) force [N] -> (features (L, C*D), per-tick list of the model's output state tensors). The
+    encoder is not needed (the initial state is zeros of the model's input types); kept for callers."""
     names = [i.name for i in sess.get_inputs()]
-    st = [s.numpy() for s in encoder.init_state(1).tensors()]
+    st = zero_states(sess)
     feats, states = [], []
     for t in tqdm(range(x.shape[0]), desc=desc, disable=not progress, leave=False, mininterval=2.0):
         out = sess.run(None, dict(zip(names, [x[t:t + 1]] + st)))
@@ -89,9 +109,27 @@ def quantized_metrics(f_q, s_q_last, f_f, s_f_last, n_layers: int) -> dict:
             "feature_cosine_min": float(min(_cos(a, b) for a, b in zip(f_q, f_f)))}
 
 
-def int8_parity(sess, encoder, x, float_rollout, progress=False) -> dict:
+def integer_states_as_float(kernel: IntegerStep, states) -> list:
+    """The integer ONNX model's state tensors [revin, conv_0, ssm_0, ...] -> real values (revin as None)."""
+    n = kernel.n_layers
+    st = kernel.init_state(1)
+    for i in range(n):
+        st.conv[i] = np.asarray(states[1 + 2 * i])
+        st.ssm[i] = np.asarray(states[2 + 2 * i])
+    ds = kernel.dequantize_state(st)
+    out = [None]
+    for i in range(n):
+        out += [ds[f"conv_state_{i}"], ds[f"ssm_state_{i}"]]
+    return out
+
+
+def int8_parity(sess, encoder, x, float_rollout, progress=False, kernel: IntegerStep | None = None) -> dict:
+    """Quantized ONNX rollout vs float. With `kernel` (the image's IntegerStep) the model's states are the
+    firmware's integers and are dequantized for the comparison; without it they are taken as real values."""
     f_f, s_f = float_rollout
     f_q, s_q = ort_rollout(sess, encoder, x, progress, "onnx int8")
+    if kernel is not None:
+        s_q = [integer_states_as_float(kernel, s) for s in s_q]
     n = encoder.config.n_layers
     out = quantized_metrics(f_q, s_q[-1], f_f, s_f[-1], n)
     traj = [_rel(_ssm_concat(a, n), _ssm_concat(b, n)) for a, b in zip(s_q, s_f)]
@@ -133,3 +171,41 @@ def integer_parity(kernel: IntegerStep, encoder, x, float_rollout, f_int8=None, 
         out["feature_lsb_diff_vs_int8_onnx"] = {"max": int(lsb.max()), "mean": float(lsb.mean()),
                                                 "frac_within_1": float(np.mean(lsb <= 1))}
     return out
+
+
+def lsb_distribution(v: np.ndarray) -> dict:
+    v = np.asarray(v)
+    return {"max": int(v.max()), "median": float(np.median(v)), "mean": float(v.mean()),
+            "frac_exact": float(np.mean(v == 0)), "frac_within_1": float(np.mean(v <= 1))}
+
+
+def onnx_vs_kernel_lsb(sess, kernel: IntegerStep, x: np.ndarray, progress: bool = False) -> dict:
+    """Free-running rollouts of the integer ONNX model and the numpy integer kernel on the same force stream
+    x (L, C): |difference| in LSB of the int16 feature (recovered from the DequantizeLinear output as
+    round(feature / scale)) and of every state tensor, per tick. Both run from zero state and feed back their
+    own outputs, so one differing bit anywhere would propagate and show up."""
+    names = [i.name for i in sess.get_inputs()]
+    st_o = zero_states(sess)
+    st_k = kernel.init_state(1)
+    xq = quantize_input(x)
+    feat, state = [], []
+    first = None
+    for t in tqdm(range(x.shape[0]), desc="onnx vs integer kernel", disable=not progress, leave=False,
+                  mininterval=2.0):
+        out = sess.run(None, dict(zip(names, [x[t:t + 1]] + st_o)))
+        st_o = out[1:]
+        f_k, st_k = kernel.step(xq[t:t + 1], st_k)
+        f_o = np.round(out[0].astype(np.float64) / kernel.feat_scale).astype(np.int64)
+        df = np.abs(f_o - f_k.astype(np.int64)).ravel()
+        ref = [st_k.revin.reshape(st_o[0].shape)]
+        for i in range(kernel.n_layers):
+            ref += [st_k.conv[i], st_k.ssm[i]]
+        ds = np.concatenate([np.abs(np.asarray(a, np.int64) - np.asarray(b, np.int64)).ravel()
+                             for a, b in zip(st_o, ref)])
+        if first is None and (df.any() or ds.any()):
+            first = t
+        feat.append(df)
+        state.append(ds)
+    return {"ticks": int(x.shape[0]), "feature_lsb": lsb_distribution(np.concatenate(feat)),
+            "state_lsb": lsb_distribution(np.concatenate(state)), "first_mismatch_tick": first,
+            "method": "free-running from zero state, same Q12 input; feature LSB = round(feature / feat scale)"}

@@ -52,7 +52,8 @@ def test_cli_writes_contract_files(tmp_path):
     assert r.returncode == 0, r.stderr
     assert {p.name for p in out.iterdir()} == {"export_report.json", "step_fp32.onnx", "step_int8.onnx",
                                                 "tacmamba.fwimg", "tacmamba_weights.h",
-                                                "export_report.md", "state_error.png"}   # last two: extras
+                                                "export_report.md", "state_error.png",
+                                                "step_qdq_float.onnx"}   # last three: extras
     rep = json.loads((out / "export_report.json").read_text())
     for k in ("config", "onnx", "firmware_image", "macs_per_tick", "state_bytes_int16", "weight_bytes_int8",
               "accuracy_drop_points"):
@@ -63,7 +64,10 @@ def test_cli_writes_contract_files(tmp_path):
     assert rep["accuracy_drop_points"] is None
     assert rep["onnx"]["fp32"]["max_rel_state_err_5000"] <= 1e-5
     assert rep["onnx"]["int8"]["state_rel_err_5000"] < 0.02
-    assert "QuantizeLinear" in rep["onnx"]["int8"]["ops"]
+    assert "DequantizeLinear" in rep["onnx"]["int8"]["ops"] and "Sigmoid" not in rep["onnx"]["int8"]["ops"]
+    lsb = rep["onnx"]["int8"]["vs_integer_kernel_lsb"]
+    assert lsb["feature_lsb"]["max"] == 0 and lsb["state_lsb"]["max"] == 0       # bit-exact with the firmware
+    assert "QuantizeLinear" in rep["onnx"]["qdq_float"]["ops"]
     int(rep["firmware_image"]["crc32"], 16)
     assert rep["firmware_image"]["bytes"] == (out / "tacmamba.fwimg").stat().st_size
     assert rep["config"] == TINY.to_dict()

@@ -81,7 +81,9 @@ def test_batch_and_channels_are_independent():
     np.testing.assert_array_equal(fs[0, :, D:], f0[0, :, :D])
 
 
-def test_qdq_model_checks_runs_and_agrees_with_integer_kernel():
+def test_float_qdq_variant_checks_runs_and_is_close_to_integer_kernel():
+    """step_qdq_float.onnx (float ops between Q/DQ): close to, not bit-exact with, the kernel (that is
+    step_int8.onnx, tested in test_encoder_export_integer_onnx.py)."""
     enc, image, test = _setup()
     model = build_qdq_model(image)
     onnx.checker.check_model(model, full_check=True)
