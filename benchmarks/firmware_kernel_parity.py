@@ -6,12 +6,14 @@
 1. Float tracking: the same 5000-tick force stream through the float torch step and through
    firmware_sim's integer kernel (numpy, bit-identical to the generated C); relative error and cosine
    of the SSM state (all layers) and of the feature at the last tick, and the error over time.
-2. Quantized ONNX (encoder_export's QDQ graph of the same image), teacher-forced: at each tick the
-   ONNX step gets the integer kernel's own state (dequantized) and the same input; its new SSM state and
-   feature, put back on the integer grid, are compared with the integer kernel's in LSB. This isolates
-   per-step rounding differences (QuantizeLinear's half-to-even vs the kernel's half-up, exact float
-   scales vs M/2^s, tables vs float exp/sigmoid) from their accumulation. A free-running comparison is
-   reported as well.
+2. Quantized ONNX `step_int8.onnx` (encoder_export's integer graph of the same image, onnx_integer.py) vs
+   firmware_sim's integer kernel, both free-running from zero state over the whole stream: |difference| in
+   LSB of the int16 feature (round(feature / feat scale)) and of every state integer (RevIN int64, conv
+   int16, SSM int16/int32). The graph reproduces the spec's roundings, so the expected difference is 0.
+3. For context, the float-QDQ variant `step_qdq_float.onnx` (float ops between Quantize/Dequantize),
+   teacher-forced: at each tick it gets the integer kernel's own state (dequantized) and the same input;
+   its new SSM state and feature, put back on the integer grid, are compared in LSB. This shows what a
+   plain QDQ graph gets wrong (half-to-even ties, float scales vs M/2^s, float exp/sigmoid vs tables).
 Writes one JSON; prints a short summary.
 """
 
@@ -68,15 +70,16 @@ def main() -> int:
                                     "quantized as encoder_export's CLI does")
     ap.add_argument("--checkpoint", help="the float checkpoint behind --image (required with --image)")
     ap.add_argument("--ticks", type=int, default=5000)
-    ap.add_argument("--onnx-ticks", type=int, default=1000)
+    ap.add_argument("--qdq-ticks", type=int, default=1000, help="ticks of the float-QDQ comparison (3.)")
     ap.add_argument("--out", default="reports/firmware_kernel_parity.json")
     args = ap.parse_args()
 
     import torch
     from tqdm import tqdm
 
+    from encoder_export.onnx_integer import build_integer_model
     from encoder_export.onnx_qdq import build_qdq_model
-    from encoder_export.parity import ort_session
+    from encoder_export.parity import lsb_distribution, ort_session, zero_states
     from tacmamba.checkpoint import load_checkpoint
     from tacmamba.data import GeneratorConfig, generate_batch
 
@@ -92,7 +95,7 @@ def main() -> int:
     cfg = image_encoder_config(image)
     nl = cfg.n_layers
     x, _ = generate_batch(GeneratorConfig(task="button", length_ticks=max(args.ticks, 500)), 1, 21)
-    force = x[0, :args.ticks]                                          # (T, 1) N
+    force = x[0, :args.ticks].astype(np.float32)                       # (T, 1) N, as the ONNX input takes it
     xq = quantize_input(force)
 
     # ---- 1. float vs integer over the whole stream
@@ -125,18 +128,44 @@ def main() -> int:
         "wall_s": time.perf_counter() - t0,
     }
 
-    # ---- 2. integer kernel vs quantized ONNX (QDQ), teacher-forced and free-running
-    sess = ort_session(build_qdq_model(image).SerializeToString())
-    names = [i.name for i in sess.get_inputs()]
-    n_onnx = min(args.onnx_ticks, args.ticks)
+    # ---- 2. integer kernel vs step_int8.onnx (integer graph), free-running over the whole stream
+    t0 = time.perf_counter()
+    sess_i = ort_session(build_integer_model(image).SerializeToString())
+    names_i = [i.name for i in sess_i.get_inputs()]
     kern.reset()
     fs = act_scale(image, "feat")
+    st_o = zero_states(sess_i)
+    d_feat, d_state, first = [], [], None
+    for t in tqdm(range(args.ticks), desc="integer ONNX vs kernel", leave=False):
+        out = sess_i.run(None, dict(zip(names_i, [force[t:t + 1].astype(np.float32)] + st_o)))
+        st_o = out[1:]
+        f_i = kern.step(xq[t])
+        df = np.abs(np.round(out[0][0].astype(np.float64) / fs).astype(np.int64) - f_i.astype(np.int64))
+        ref = [kern.revin[None]] + [a for li in range(nl) for a in (kern.conv[li], kern.ssm[li])]
+        ds = np.concatenate([np.abs(np.asarray(a, np.int64) - np.asarray(b, np.int64)).ravel()
+                             for a, b in zip(st_o, ref)])
+        if first is None and (df.any() or ds.any()):
+            first = t
+        d_feat.append(df)
+        d_state.append(ds)
+    integer_onnx = {"file": "step_int8.onnx (encoder_export.onnx_integer.build_integer_model of the image)",
+                    "ticks": args.ticks, "method": "free-running from zero state, both sides feed back their "
+                    "own state; same Q12 input (the ONNX graph quantizes the float force itself)",
+                    "feature_lsb": lsb_distribution(np.concatenate(d_feat)),
+                    "state_lsb": lsb_distribution(np.concatenate(d_state)),
+                    "first_mismatch_tick": first, "wall_s": time.perf_counter() - t0}
+
+    # ---- 3. integer kernel vs the float-QDQ variant, teacher-forced and free-running
+    sess = ort_session(build_qdq_model(image).SerializeToString())
+    names = [i.name for i in sess.get_inputs()]
+    n_onnx = min(args.qdq_ticks, args.ticks)
+    kern.reset()
     x_scale = [act_scale(image, f"L{li}.x") for li in range(nl)]
     lsb_feat, lsb_ssm = [], []
     free_state = [s.numpy() for s in enc.init_state(1).tensors()]
     lsb_free = []
     rel_tf = []
-    for t in tqdm(range(n_onnx), desc="onnx qdq", leave=False):
+    for t in tqdm(range(n_onnx), desc="float-QDQ variant", leave=False):
         # the integer state before this tick, in the float encoder's layout
         m, q, w, k = (int(v) for v in kern.revin[0])
         revin = np.array([[[m / 2.0**32, q / 2.0**30, w / 2.0**30, k / 2.0**12]]], np.float64)
@@ -158,18 +187,17 @@ def main() -> int:
         lsb_free.append(np.abs(np.round(fr[0][0] / fs).astype(np.int64) - f_i.astype(np.int64)))
     lf, ls, lfr = np.concatenate(lsb_feat), np.concatenate(lsb_ssm), np.concatenate(lsb_free)
 
-    def dist(v):
-        return {"max": int(v.max()), "p99": float(np.percentile(v, 99)), "median": float(np.median(v)),
-                "mean": float(v.mean()), "frac_within_1": float(np.mean(v <= 1)), "frac_exact": float(np.mean(v == 0))}
-
-    onnx = {
+    dist = lsb_distribution
+    qdq = {
+        "file": "step_qdq_float.onnx (encoder_export.onnx_qdq.build_qdq_model of the image)",
         "ticks": n_onnx,
         "teacher_forced": {"feature_lsb": dist(lf), "ssm_state_lsb": dist(ls),
                            "feature_rel_err_median": float(np.median(rel_tf))},
         "free_running_feature_lsb": dist(lfr),
     }
     result = {"image": args.image or "default encoder (seed 0), quantized like `python -m encoder_export`",
-              "config": cfg.to_dict(), "float_tracking": float_track, "quantized_onnx": onnx,
+              "config": cfg.to_dict(), "float_tracking": float_track, "quantized_onnx": integer_onnx,
+              "float_qdq_variant": qdq,
               "command": " ".join(["benchmarks/firmware_kernel_parity.py"] + sys.argv[1:])}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -179,12 +207,14 @@ def main() -> int:
     ft = float_track
     print(f"float tracking over {args.ticks} ticks: state rel err {ft['state_rel_err_last']:.4f} "
           f"(cosine {ft['state_cosine_last']:.5f}), max over ticks {ft['state_rel_err_max_over_ticks']:.4f}")
-    tf = onnx["teacher_forced"]
-    print(f"vs QDQ ONNX, teacher-forced {n_onnx} ticks: feature |diff| max {tf['feature_lsb']['max']} LSB "
-          f"({100 * tf['feature_lsb']['frac_within_1']:.2f} % within 1), "
-          f"SSM state max {tf['ssm_state_lsb']['max']} LSB "
-          f"({100 * tf['ssm_state_lsb']['frac_within_1']:.3f} % within 1), feature rel err median "
-          f"{tf['feature_rel_err_median']:.2e}")
+    io = integer_onnx
+    print(f"step_int8.onnx vs integer kernel, free-running {io['ticks']} ticks: feature |diff| max "
+          f"{io['feature_lsb']['max']} LSB (median {io['feature_lsb']['median']:g}), state |diff| max "
+          f"{io['state_lsb']['max']} LSB (median {io['state_lsb']['median']:g}), first mismatch tick "
+          f"{io['first_mismatch_tick']}")
+    tf = qdq["teacher_forced"]
+    print(f"float-QDQ variant, teacher-forced {n_onnx} ticks: feature |diff| max {tf['feature_lsb']['max']} LSB "
+          f"(median {tf['feature_lsb']['median']:g}), SSM state max {tf['ssm_state_lsb']['max']} LSB")
     print(f"wrote {out}")
     return 0
 
