@@ -79,7 +79,7 @@ def main() -> int:
 
     from encoder_export.onnx_integer import build_integer_model
     from encoder_export.onnx_qdq import build_qdq_model
-    from encoder_export.parity import lsb_distribution, ort_session, zero_states
+    from encoder_export.parity import lsb_distribution, onnx_vs_kernel_lsb, ort_session
     from tacmamba.checkpoint import load_checkpoint
     from tacmamba.data import GeneratorConfig, generate_batch
 
@@ -131,35 +131,24 @@ def main() -> int:
     # ---- 2. integer kernel vs step_int8.onnx (integer graph), free-running over the whole stream
     t0 = time.perf_counter()
     sess_i = ort_session(build_integer_model(image).SerializeToString())
-    names_i = [i.name for i in sess_i.get_inputs()]
     kern.reset()
-    fs = act_scale(image, "feat")
-    st_o = zero_states(sess_i)
-    d_feat, d_state, first = [], [], None
-    for t in tqdm(range(args.ticks), desc="integer ONNX vs kernel", leave=False):
-        out = sess_i.run(None, dict(zip(names_i, [force[t:t + 1].astype(np.float32)] + st_o)))
-        st_o = out[1:]
-        f_i = kern.step(xq[t])
-        df = np.abs(np.round(out[0][0].astype(np.float64) / fs).astype(np.int64) - f_i.astype(np.int64))
-        ref = [kern.revin[None]] + [a for li in range(nl) for a in (kern.conv[li], kern.ssm[li])]
-        ds = np.concatenate([np.abs(np.asarray(a, np.int64) - np.asarray(b, np.int64)).ravel()
-                             for a, b in zip(st_o, ref)])
-        if first is None and (df.any() or ds.any()):
-            first = t
-        d_feat.append(df)
-        d_state.append(ds)
+
+    def fw_step(xq_t):
+        """firmware_sim's kernel, returning its RAM in the ONNX model's state order."""
+        f = kern.step(xq_t)
+        return f, [kern.revin[None]] + [a for li in range(nl) for a in (kern.conv[li], kern.ssm[li])]
+
+    lsb = onnx_vs_kernel_lsb(sess_i, fw_step, force, act_scale(image, "feat"), progress=True)
     integer_onnx = {"file": "step_int8.onnx (encoder_export.onnx_integer.build_integer_model of the image)",
-                    "ticks": args.ticks, "method": "free-running from zero state, both sides feed back their "
-                    "own state; same Q12 input (the ONNX graph quantizes the float force itself)",
-                    "feature_lsb": lsb_distribution(np.concatenate(d_feat)),
-                    "state_lsb": lsb_distribution(np.concatenate(d_state)),
-                    "first_mismatch_tick": first, "wall_s": time.perf_counter() - t0}
+                    "kernel": "firmware_sim.integer_kernel.IntegerKernel", **lsb,
+                    "wall_s": time.perf_counter() - t0}
 
     # ---- 3. integer kernel vs the float-QDQ variant, teacher-forced and free-running
     sess = ort_session(build_qdq_model(image).SerializeToString())
     names = [i.name for i in sess.get_inputs()]
     n_onnx = min(args.qdq_ticks, args.ticks)
     kern.reset()
+    fs = act_scale(image, "feat")
     x_scale = [act_scale(image, f"L{li}.x") for li in range(nl)]
     lsb_feat, lsb_ssm = [], []
     free_state = [s.numpy() for s in enc.init_state(1).tensors()]

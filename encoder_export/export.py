@@ -22,7 +22,7 @@ from .integer_kernel import IntegerStep
 from .onnx_fp32 import export_fp32, op_types
 from .onnx_integer import export_integer
 from .onnx_qdq import export_qdq
-from .parity import fp32_parity, int8_parity, integer_parity, onnx_vs_kernel_lsb, ort_session
+from .parity import fp32_parity, int8_parity, integer_parity, integer_step_fn, onnx_vs_kernel_lsb, ort_session
 from .quantize import quantize_encoder
 from .readout_eval import accuracy_drop
 
@@ -90,9 +90,8 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
     sess8 = ort_session(int8_path)
     p8, f_int8 = int8_parity(sess8, encoder, test, float_roll, progress, kernel=kernel)
     pq, _ = int8_parity(ort_session(qdq_path), encoder, test, float_roll, progress)
-    pq.pop("_trajectory")
     pint = integer_parity(kernel, encoder, test, float_roll, f_int8, progress)
-    lsb = onnx_vs_kernel_lsb(sess8, kernel, test, progress)
+    lsb = onnx_vs_kernel_lsb(sess8, integer_step_fn(kernel), test, kernel.feat_scale, progress)
     log(f"      int8 ONNX: state rel err {p8['state_rel_err']:.4f}, cosine {p8['state_cosine']:.6f}; "
         f"integer kernel: {pint['state_rel_err']:.4f}; ONNX vs kernel max |diff| feature "
         f"{lsb['feature_lsb']['max']} LSB, state {lsb['state_lsb']['max']} LSB; float-QDQ variant "
@@ -145,7 +144,9 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
         "ticks": ticks,
         "seconds": round(time.time() - t0, 1),
     }
-    traj = {"int8 QDQ ONNX": p8.pop("_trajectory"), "integer kernel (firmware reference)": pint.pop("_trajectory")}
+    traj = {"step_int8.onnx (integer graph)": p8.pop("_trajectory"),
+            "integer kernel (firmware reference)": pint.pop("_trajectory"),
+            "step_qdq_float.onnx (float QDQ variant)": pq.pop("_trajectory")}
     plot_state_error(out / "state_error.png", traj, cfg)
     report["plot"] = "state_error.png"
     _atomic_json(out / "export_report.json", report)
@@ -161,8 +162,10 @@ def plot_state_error(path: Path, traj: dict, cfg: EncoderConfig) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 3.2), dpi=120)
-    for name, tr in traj.items():
-        ax.plot(np.arange(1, len(tr) + 1), 100 * np.asarray(tr), lw=1, label=name)
+    # the first two curves are identical (bit-exact); wide translucent + dashed keeps both visible
+    styles = [{"lw": 3, "alpha": 0.45}, {"lw": 1, "ls": "--"}, {"lw": 0.8, "alpha": 0.8}]
+    for (name, tr), st in zip(traj.items(), styles + [{"lw": 1}] * len(traj)):
+        ax.plot(np.arange(1, len(tr) + 1), 100 * np.asarray(tr), label=name, **st)
     ax.axhline(2.0, color="r", ls="--", lw=0.8, label="target 2 %")
     ax.set_xlabel(f"tick ({cfg.sample_rate_hz:g} Hz)")
     ax.set_ylabel("SSM state rel. error [%]")

@@ -19,6 +19,9 @@ I64 = np.int64
 def rshift_round(v, s):
     """(v + 2^(s-1)) >> s with a flooring shift (round half up); s may be an array; s == 0 -> v."""
     v = np.asarray(v, dtype=I64)
+    if isinstance(s, (int, np.integer)):            # constant shift: the common case, no per-element masks
+        s = int(s)
+        return v if s == 0 else np.right_shift(v + I64(1 << (s - 1)), s)
     s = np.asarray(s, dtype=I64)
     half = np.where(s > 0, np.left_shift(I64(1), np.maximum(s - 1, 0)), 0)
     return np.right_shift(v + half, s)

@@ -1,8 +1,11 @@
-"""Plain numpy integer reference of the quantized step: QUANTIZATION.md section 5, line by line.
+"""Vectorised numpy integer step: QUANTIZATION.md section 5, line by line, batched.
 
-int64 numpy arithmetic on values that the spec bounds; no float anywhere in `step` (the only float is
-`quantize_input`, the host/ADC conversion of newtons to Q12). Batched over independent streams so a
-rollout over many episodes costs one Python loop over ticks.
+int64 numpy arithmetic on values that the spec bounds (the only float is `quantize_input`, the host/ADC
+conversion of newtons to Q12, and the float estimate inside `fixed_point.isqrt`, corrected exactly).
+Batched over independent streams and channels so a rollout over many episodes costs one Python loop over
+ticks. `firmware_sim.integer_kernel.IntegerKernel` is the plain one-stream reference of the same step
+(no float at all, loops shaped like the generated C); tests/test_firmware_sim_kernel.py checks the two
+agree bit for bit, and tests/test_encoder_export_integer_onnx.py checks `step_int8.onnx` against this one.
 
 For `firmware_sim` (issue 7): this module may be imported as the integer reference (data flows
 export -> firmware, so firmware_sim may import encoder_export, never the reverse). Use

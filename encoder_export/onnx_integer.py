@@ -57,7 +57,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 from .errors import ExportError
 from .firmware_image import FirmwareImage
-from .onnx_fp32 import _atomic_save, input_names, output_names
+from .onnx_fp32 import _atomic_save, input_names, output_names, step_graph_model
 from .quantize import act_scale
 
 OPSET = 21
@@ -359,24 +359,11 @@ def build_integer_model(image: FirmwareImage) -> onnx.ModelProto:
         g.nodes.append(helper.make_node("Identity", [new_states[name]], [out], name=out + "_identity"))
 
     ssm_t = TensorProto.INT16 if state_bits == 16 else TensorProto.INT32
-    vi = helper.make_tensor_value_info
-    inputs = [vi("x", TensorProto.FLOAT, [1, C]), vi("revin_state", TensorProto.INT64, [1, C, 4])]
-    outputs = [vi("feature", TensorProto.FLOAT, [1, C * D]), vi("revin_state_out", TensorProto.INT64, [1, C, 4])]
-    for li in range(nl):
-        for io, suffix in ((inputs, ""), (outputs, "_out")):
-            io.append(vi(f"conv_state_{li}{suffix}", TensorProto.INT16, [C, E, K - 1]))
-            io.append(vi(f"ssm_state_{li}{suffix}", ssm_t, [C, E, N]))
-    graph = helper.make_graph(g.nodes, "tacmamba_step_int16x8_integer", inputs, outputs, initializer=g.inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="encoder_export",
-                              doc_string="TacMamba step, int8 weights / int16 activations / int16 SSM state: the "
-                              "integer arithmetic of QUANTIZATION.md spec_version 1, bit-exact with the firmware "
-                              "reference kernel")
-    model.ir_version = 10
-    try:
-        onnx.checker.check_model(model, full_check=True)
-    except onnx.checker.ValidationError as exc:
-        raise ExportError(f"integer ONNX model failed onnx.checker: {exc}") from exc
-    return model
+    return step_graph_model(g.nodes, g.inits, {"C": C, "D": D, "E": E, "N": N, "K": K, "n_layers": nl},
+                            {"revin": TensorProto.INT64, "conv": TensorProto.INT16, "ssm": ssm_t},
+                            "tacmamba_step_int16x8_integer", "TacMamba step, int8 weights / int16 activations / "
+                            "int16 SSM state: the integer arithmetic of QUANTIZATION.md spec_version 1, bit-exact "
+                            "with the firmware reference kernel", OPSET, "integer ONNX model")
 
 
 def export_integer(image: FirmwareImage, path) -> onnx.ModelProto:

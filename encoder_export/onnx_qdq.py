@@ -37,9 +37,8 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from .errors import ExportError
 from .firmware_image import FirmwareImage
-from .onnx_fp32 import _atomic_save, input_names, output_names
+from .onnx_fp32 import _atomic_save, input_names, output_names, step_graph_model
 from .quantize import image_encoder_config, image_meta
 
 OPSET = 21
@@ -223,25 +222,10 @@ def build_qdq_model(image: FirmwareImage, float_tensors=()) -> onnx.ModelProto:
     for name, out in zip(ins[1:], outs[1:]):
         g.nodes.append(helper.make_node("Identity", [new_states[name]], [out], name=out + "_identity"))
 
-    def vi(name, elem, shape):
-        return helper.make_tensor_value_info(name, elem, shape)
-
-    inputs = [vi("x", TensorProto.FLOAT, [1, C]), vi("revin_state", TensorProto.DOUBLE, [1, C, 4])]
-    outputs = [vi("feature", TensorProto.FLOAT, [1, C * D]), vi("revin_state_out", TensorProto.DOUBLE, [1, C, 4])]
-    for li in range(nl):
-        for io, suffix in ((inputs, ""), (outputs, "_out")):
-            io.append(vi(f"conv_state_{li}{suffix}", TensorProto.FLOAT, [C, E, K - 1]))
-            io.append(vi(f"ssm_state_{li}{suffix}", TensorProto.FLOAT, [C, E, N]))
-    graph = helper.make_graph(g.nodes, "tacmamba_step_int16x8_qdq", inputs, outputs, initializer=g.inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
-                              producer_name="encoder_export", doc_string="TacMamba step, int8 weights / int16 "
-                              "activations QDQ (QUANTIZATION.md spec_version 1)")
-    model.ir_version = 10
-    try:
-        onnx.checker.check_model(model, full_check=True)
-    except onnx.checker.ValidationError as exc:
-        raise ExportError(f"QDQ model failed onnx.checker: {exc}") from exc
-    return model
+    return step_graph_model(g.nodes, g.inits, {"C": C, "D": D, "E": E, "N": N, "K": K, "n_layers": nl},
+                            {"revin": TensorProto.DOUBLE, "conv": TensorProto.FLOAT, "ssm": TensorProto.FLOAT},
+                            "tacmamba_step_int16x8_qdq", "TacMamba step, int8 weights / int16 activations QDQ "
+                            "(QUANTIZATION.md spec_version 1), float-QDQ variant", OPSET, "QDQ model")
 
 
 def export_qdq(image: FirmwareImage, path) -> onnx.ModelProto:

@@ -179,27 +179,38 @@ def lsb_distribution(v: np.ndarray) -> dict:
             "frac_exact": float(np.mean(v == 0)), "frac_within_1": float(np.mean(v <= 1))}
 
 
-def onnx_vs_kernel_lsb(sess, kernel: IntegerStep, x: np.ndarray, progress: bool = False) -> dict:
-    """Free-running rollouts of the integer ONNX model and the numpy integer kernel on the same force stream
-    x (L, C): |difference| in LSB of the int16 feature (recovered from the DequantizeLinear output as
-    round(feature / scale)) and of every state tensor, per tick. Both run from zero state and feed back their
-    own outputs, so one differing bit anywhere would propagate and show up."""
+def integer_step_fn(kernel: IntegerStep):
+    """Adapter for onnx_vs_kernel_lsb: a stateful x_q (C,) -> (feature int16 (C*D,), states in ONNX input
+    order) around the batched IntegerStep (batch 1)."""
+    box = [kernel.init_state(1)]
+
+    def step(xq_t):
+        f, st = kernel.step(np.asarray(xq_t)[None], box[0])
+        box[0] = st
+        return f[0], [st.revin[None]] + [a for i in range(kernel.n_layers) for a in (st.conv[i], st.ssm[i])]
+
+    return step
+
+
+def onnx_vs_kernel_lsb(sess, step, x: np.ndarray, feat_scale: float, progress: bool = False) -> dict:
+    """Free-running rollouts of the integer ONNX model and an integer kernel on the same force stream x (L, C):
+    |difference| in LSB of the int16 feature (recovered from the DequantizeLinear output as
+    round(feature / feat_scale)) and of every state integer, per tick. `step(x_q12 (C,))` advances the kernel
+    and returns (feature ints, state arrays in the model's input order), e.g. integer_step_fn(IntegerStep).
+    Both run from zero state and feed back their own states, so one differing bit anywhere would propagate."""
     names = [i.name for i in sess.get_inputs()]
     st_o = zero_states(sess)
-    st_k = kernel.init_state(1)
     xq = quantize_input(x)
+    xf = np.asarray(x, np.float32)
     feat, state = [], []
     first = None
     for t in tqdm(range(x.shape[0]), desc="onnx vs integer kernel", disable=not progress, leave=False,
                   mininterval=2.0):
-        out = sess.run(None, dict(zip(names, [x[t:t + 1]] + st_o)))
+        out = sess.run(None, dict(zip(names, [xf[t:t + 1]] + st_o)))
         st_o = out[1:]
-        f_k, st_k = kernel.step(xq[t:t + 1], st_k)
-        f_o = np.round(out[0].astype(np.float64) / kernel.feat_scale).astype(np.int64)
-        df = np.abs(f_o - f_k.astype(np.int64)).ravel()
-        ref = [st_k.revin.reshape(st_o[0].shape)]
-        for i in range(kernel.n_layers):
-            ref += [st_k.conv[i], st_k.ssm[i]]
+        f_k, ref = step(xq[t])
+        f_o = np.round(out[0][0].astype(np.float64) / feat_scale).astype(np.int64)
+        df = np.abs(f_o - np.asarray(f_k, np.int64)).ravel()
         ds = np.concatenate([np.abs(np.asarray(a, np.int64) - np.asarray(b, np.int64)).ravel()
                              for a, b in zip(st_o, ref)])
         if first is None and (df.any() or ds.any()):
@@ -208,4 +219,5 @@ def onnx_vs_kernel_lsb(sess, kernel: IntegerStep, x: np.ndarray, progress: bool 
         state.append(ds)
     return {"ticks": int(x.shape[0]), "feature_lsb": lsb_distribution(np.concatenate(feat)),
             "state_lsb": lsb_distribution(np.concatenate(state)), "first_mismatch_tick": first,
-            "method": "free-running from zero state, same Q12 input; feature LSB = round(feature / feat scale)"}
+            "method": "free-running from zero state, same input (the graph quantizes the float32 force with the "
+                      "host rule); feature LSB = round(feature / feat scale); states compared as integers"}

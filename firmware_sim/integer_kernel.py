@@ -1,13 +1,16 @@
 """Integer reference kernel of the quantized TacMamba step, one stream, as the firmware computes it.
 
-This is the specification the generated C is tested against (bit for bit). It follows
-encoder_export/QUANTIZATION.md (spec_version 1) section 5 line by line, with the primitives of
-`integer_ops` (integers only: int64 numpy arrays, the bitwise isqrt; no float and no libm in the tick
-path). Model equations: Eq. (2) of the paper, h_t = exp(Delta_t A) h_{t-1} + Delta_t B_t x_t, with the
-selective (Delta, B, C) = Linear(x_t) of Sec. III-A.2, streaming RevIN in front (Sec. III-A.3).
+This is the plain reference (in the sense of TFLite Micro's reference kernels): one stream, one channel
+at a time, RevIN in Python integers, loops shaped like the generated C, which is tested against it bit
+for bit. It follows encoder_export/QUANTIZATION.md (spec_version 1) section 5 line by line, with the
+primitives of `integer_ops` (encoder_export's rounding primitives and tables, plus the bitwise isqrt: no
+float and no libm in the tick path). Model equations: Eq. (2) of the paper,
+h_t = exp(Delta_t A) h_{t-1} + Delta_t B_t x_t, with the selective (Delta, B, C) = Linear(x_t) of
+Sec. III-A.2, streaming RevIN in front (Sec. III-A.3).
 
-It is independent of `encoder_export.integer_kernel` (the exporter's batched reference); the tests
-check the two agree exactly, so a misreading of the spec by either side shows up.
+`encoder_export.integer_kernel.IntegerStep` is the vectorised version of the same step (batched over
+streams and channels, for long rollouts over many episodes); the tests pit the two against each other
+(bit-exact), and the integer ONNX graph `step_int8.onnx` against both.
 
 Input per tick: the force of each channel as int32 Q12 newtons (`input_q12`, the ADC conversion).
 Output: the feature vector int16 (n_channels * d_model,), real value = out * feat_scale.

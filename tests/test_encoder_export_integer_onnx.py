@@ -15,7 +15,7 @@ from encoder_export.calibration import calibration_ranges, tactile_streams
 from encoder_export.firmware_image import FirmwareImage
 from encoder_export.integer_kernel import IntegerStep
 from encoder_export.onnx_integer import build_integer_model
-from encoder_export.parity import onnx_vs_kernel_lsb, ort_session
+from encoder_export.parity import integer_step_fn, onnx_vs_kernel_lsb, ort_session
 from encoder_export.quantize import quantize_encoder
 from tacmamba import EncoderConfig, TacMambaEncoder
 
@@ -39,7 +39,8 @@ def _image(revin="streaming", n_channels=1, state_bits=16):
 def assert_bit_exact(model: onnx.ModelProto, image: FirmwareImage, x: np.ndarray) -> dict:
     """Raise AssertionError (naming the first differing tick) unless the ONNX model's rollout equals the
     integer kernel's in every feature and state integer."""
-    res = onnx_vs_kernel_lsb(ort_session(model.SerializeToString()), IntegerStep(image), x)
+    k = IntegerStep(image)
+    res = onnx_vs_kernel_lsb(ort_session(model.SerializeToString()), integer_step_fn(k), x, k.feat_scale)
     assert res["feature_lsb"]["max"] == 0 and res["state_lsb"]["max"] == 0, (
         f"integer ONNX differs from the integer kernel from tick {res['first_mismatch_tick']}: feature max "
         f"{res['feature_lsb']['max']} LSB, state max {res['state_lsb']['max']} LSB")
@@ -82,5 +83,6 @@ def test_a_wrong_constant_is_caught():
     model = build_integer_model(FirmwareImage(config=image.config, sections=bad))
     with pytest.raises(AssertionError, match="differs from the integer kernel from tick"):
         assert_bit_exact(model, image, x)
-    res = onnx_vs_kernel_lsb(ort_session(model.SerializeToString()), IntegerStep(image), x)
+    k = IntegerStep(image)
+    res = onnx_vs_kernel_lsb(ort_session(model.SerializeToString()), integer_step_fn(k), x, k.feat_scale)
     assert res["feature_lsb"]["max"] > 1
