@@ -1,4 +1,5 @@
-"""Export stage: the TacMamba step as ONNX (fp32 and int16x8 QDQ), the integer step spec and its firmware image.
+"""Export stage: the TacMamba step as ONNX (fp32; int16x8 integer graph, bit-exact with the firmware; a
+float-QDQ variant), the integer step spec and its firmware image.
 
 Data flows one way: tacmamba (encoder, data) -> encoder_export -> firmware_sim. Nothing here imports
 firmware_sim. The arithmetic is specified in QUANTIZATION.md; `integer_kernel` is its numpy reference.

@@ -13,8 +13,8 @@ from .errors import ExportError
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m encoder_export",
-                                 description="Export the TacMamba step: fp32 + int16x8 QDQ ONNX, firmware image, "
-                                             "C header and a parity report.")
+                                 description="Export the TacMamba step: fp32 ONNX, int16x8 integer ONNX (+ float-QDQ "
+                                             "variant), firmware image, C header and a parity report.")
     ap.add_argument("--checkpoint", help="encoder checkpoint (tacmamba.checkpoint); default: a fresh encoder")
     ap.add_argument("--config", help="EncoderConfig JSON (without --checkpoint: the fresh encoder's config; with "
                                      "it: the expected config, a mismatch is an error)")

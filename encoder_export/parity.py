@@ -140,7 +140,7 @@ def int8_parity(sess, encoder, x, float_rollout, progress=False, kernel: Integer
 
 
 def integer_parity(kernel: IntegerStep, encoder, x, float_rollout, f_int8=None, progress=False) -> dict:
-    """The numpy integer kernel (the firmware reference) vs float, and vs the int8 QDQ ONNX features."""
+    """The numpy integer kernel (the firmware reference) vs float, and vs the int8 ONNX features."""
     f_f, s_f = float_rollout
     xq = quantize_input(x)
     st = kernel.init_state(1)

@@ -1,8 +1,8 @@
 """Float encoder + calibration ranges -> the integer step's constants, as a FirmwareImage (QUANTIZATION.md).
 
 `quantize_encoder` is the single place where scales, int8 weights, int64 biases, multipliers/shifts and
-tables are made; the firmware image, the C header, the numpy integer kernel and the QDQ ONNX model are
-all built from its output, so they cannot disagree about a constant.
+tables are made; the firmware image, the C header, the numpy integer kernel and the ONNX models (integer
+and float-QDQ) are all built from its output, so they cannot disagree about a constant.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ label_count (events so far, clipped to the readout's classes) from the encoder f
 is the fraction of correct queries. The readout is the checkpoint's trained `tacmamba.readout.Readout`
 (module "readout", as `python -m tacmamba train` saves it) when present; otherwise a ridge-regularised
 linear one-vs-rest classifier fitted in closed form on float features of training episodes. The same
-readout is applied unchanged to the float features and to the quantized ones (int8 QDQ ONNX, integer
+readout is applied unchanged to the float features and to the quantized ones (int8 integer ONNX, integer
 kernel); drop = 100 * (acc_float - acc_quantized) points.
 """
 
