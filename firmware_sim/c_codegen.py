@@ -122,6 +122,9 @@ def generate(image: FirmwareImage, out_dir: Path) -> GeneratedSources:
         float(np.max(np.asarray(secs[f"L{li}.y.m"], np.float64) * 2.0 ** (30 - np.asarray(secs[f"L{li}.y.s"],
                                                                                        np.float64)))) < 2.0 ** 29
         for li in range(L))
+    # SiLU table position p = mulshift(v, Mp, sp), |v| <= 2^15: below 2^30 for every SiLU -> 32-bit path.
+    sig_p_32 = all(32768.0 * float(secs[f"L{li}.{n}"][0]) * 2.0 ** -float(secs[f"L{li}.{n}"][1]) < 2.0 ** 30 - 1
+                   for li in range(L) for n in ("silu_x.p", "silu_z.p"))
     bs_all = np.concatenate([np.asarray(secs[f"L{li}.ssm.bs"]).reshape(-1) for li in range(L)])
     bs_1_31 = bool(bs_all.min() >= 1 and bs_all.max() <= 31)
     ys_all = np.concatenate([np.asarray(secs[f"L{li}.y.s"]).reshape(-1) for li in range(L)])
@@ -145,6 +148,7 @@ def generate(image: FirmwareImage, out_dir: Path) -> GeneratedSources:
         f"#define TM_REVIN_MODE {int(c['revin_mode'])}", f"#define TM_STATE_BITS {int(c['state_bits'])}",
         f"#define TM_SSM_PER_ELEMENT {int(per_element)}", f"#define TM_Y_TERM_32 {int(y_term_32)}",
         f"#define TM_BS_1_31 {int(bs_1_31)}", f"#define TM_YS_33_62 {int(ys_33_62)}",
+        f"#define TM_SIG_P_32 {int(sig_p_32)}",
         f"typedef {'int32_t' if acc_d_32 else 'int64_t'} tm_acc_d;   /* dot products over d_model terms */",
         f"typedef {'int32_t' if acc_e_32 else 'int64_t'} tm_acc_e;   /* dot products over d_inner terms */",
         f"#define TM_ACC_D_32 {int(acc_d_32)}", f"#define TM_ACC_E_32 {int(acc_e_32)}",

@@ -82,20 +82,34 @@ static inline i64 smull(i32 a, i32 b) {
 #endif
 }
 
-/* rshift_round(v, s) for 1 <= s <= 31 (codegen sets TM_BS_1_31 when every SSM input shift of the image
- * lies there): the half 2^(s-1) fits 32 bits, the sum is a 64-bit add, and the shift of the two halves
- * needs no s >= 32 case. Same integer as rshift_round, fewer instructions in the hottest loop. */
-static inline i64 rshift_round_1_31(i64 v, int s) {
-    const u64 t = (u64)v + (u64)(1u << (s - 1));
+/* acc + a * b with a 32 x 32 -> 64 product: one SMLAL on ARMv7-M (the product is accumulated into the
+ * 64-bit register pair, so adding a rounding half or a second term costs no separate 64-bit add). */
+static inline i64 smlal(i64 acc, i32 a, i32 b) {
+#if defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_7M__)
+    u32 lo = (u32)acc, hi = (u32)((u64)acc >> 32);
+    __asm__("smlal %0, %1, %2, %3" : "+r"(lo), "+r"(hi) : "r"(a), "r"(b));
+    return (i64)(((u64)hi << 32) | lo);
+#else
+    return acc + (i64)a * (i64)b;
+#endif
+}
+
+/* mulshift(a, m, s) = rshift_round(a * m, s) for 1 <= s <= 31 (codegen sets TM_BS_1_31 when every SSM input
+ * shift of the image lies there): the half 2^(s-1) fits 32 bits and is the accumulator of one SMLAL, and
+ * the shift of the two halves needs no s >= 32 case. Same integer as mulshift, fewer instructions in the
+ * hottest loop. */
+static inline i64 mulshift_1_31(i32 a, i32 m, int s) {
+    const u64 t = (u64)smlal((i64)(1u << (s - 1)), a, m);
     const u32 lo = (u32)t, hi = (u32)(t >> 32);
     return (i64)(((u64)(u32)((i32)hi >> s) << 32) | ((lo >> s) | (hi << (32 - s))));
 }
 
 /* New SSM state sat16(rshift_round(v, 30)) for v = dA h + in. |v| < 2^61 (dA <= 2^30, |h| < 2^15, |in| < 2^47
  * by the spec's bounds), so the shifted value fits 32 bits: only the low word of the 64-bit shift is
- * formed, and the saturation is a 32-bit compare (SSAT on DSP cores). Same integer as the spec. */
-static inline int16_t state_update(i64 v) {
-    const u64 t = (u64)v + ((u64)1 << 29);
+ * formed, and the saturation is a 32-bit compare (SSAT on DSP cores). Same integer as the spec. The
+ * product dA h is accumulated onto in + 2^29 by one SMLAL. */
+static inline int16_t state_update(i32 dA, i32 h, i64 in) {
+    const u64 t = (u64)smlal(in + ((i64)1 << 29), dA, h);
     const i32 r = (i32)(((u32)t >> 30) | ((u32)(t >> 32) << 2));
 #if defined(__ARM_FEATURE_SAT) && __ARM_FEATURE_SAT
     return (int16_t)__ssat(r, 16);
@@ -128,15 +142,16 @@ static inline int16_t sat16(i64 v) {
     return (int16_t)(v < 0 ? -32768 : 32767);
 }
 
-/* Store the new SSM state element and return it on the int16 grid that y reads (spec 5.3 step 7; 5.5). */
-static inline int16_t state_store(i64 v, tm_state_t *slot) {
+/* Store the new SSM state element h = rshift_round(dA h + in, 30) (saturated) and return it on the int16
+ * grid that y reads (spec 5.3 step 7; 5.5). */
+static inline int16_t state_store(i32 dA, tm_state_t *slot, i64 in) {
 #if TM_STATE_BITS == 32
-    const i64 h = rshift_round(v, 30);
+    const i64 h = rshift_round(smull(dA, *slot) + in, 30);
     const i32 h32 = (i32)(h > 2147483647 ? 2147483647 : (h < -2147483647 - 1 ? -2147483647 - 1 : h));
     *slot = h32;
     return sat16(rshift_round((i64)h32, 16));
 #else
-    const int16_t h = state_update(v);
+    const int16_t h = state_update(dA, *slot, in);
     *slot = h;
     return h;
 #endif
@@ -194,11 +209,23 @@ static inline i64 interp_i32(const int32_t *t, i64 j, i64 w) {
 }
 
 static i64 sigmoid_q15(i32 v, i32 mp, i32 sp) {
+#if TM_SIG_P_32
+    /* Codegen checked 2^15 mp / 2^sp < 2^30 for every SiLU of the image: the table position p fits 32
+     * bits (mulshift_small), and so does the interpolation, since a 1/16 step of the Q15 sigmoid table
+     * differs by at most 2^9 and w < 2^16. The same integers as the 64-bit path below. */
+    const i32 p = mulshift_small(smull(v, mp), sp);
+    const i32 i = (p >> 16) + 256;
+    if (i < 0) return 0;
+    if (i >= 512) return 32768;
+    const i32 a = TM_LUT_SIGMOID[i];
+    return a + ((((i32)TM_LUT_SIGMOID[i + 1] - a) * (p & 0xFFFF) + 32768) >> 16);
+#else
     const i64 p = mulshift32(v, mp, sp);
     const i64 i = (p >> 16) + 256;
     if (i < 0) return 0;
     if (i >= 512) return 32768;
     return interp_u16(TM_LUT_SIGMOID, i, p & 0xFFFF);
+#endif
 }
 
 static int16_t silu(i32 v, const i32 *p, const i32 *o) {
@@ -382,11 +409,11 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         for (int n = 0; n < TM_N; n++) {
             const i32 dA = exp2neg_q30(rshift_round(smull(delta, aq[n]), t_shift));
 #if TM_BS_1_31
-            const i64 in = rshift_round_1_31(smull(dx * (i32)B[n], bm[n]), bs[n]);
+            const i64 in = mulshift_1_31(dx * (i32)B[n], bm[n], bs[n]);
 #else
             const i64 in = mulshift32(dx * (i32)B[n], bm[n], bs[n]);
 #endif
-            const int16_t hn = state_store(smull(dA, hr[n]) + in, &hr[n]);
+            const int16_t hn = state_store(dA, &hr[n], in);
 #if TM_Y_TERM_32 && TM_YS_33_62
             /* every y shift >= 33 (codegen checked): the rounding shift reads only the high word */
             {
@@ -406,11 +433,11 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         for (int n = 0; n < TM_N; n++) {
             const i32 dA = exp2neg_q30(rshift_round(smull(delta, aq[n]), t_shift));
 #if TM_BS_1_31
-            const i64 in = rshift_round_1_31(smull(dx * (i32)B[n], P->ssm_bm[e]), P->ssm_bs[e]);
+            const i64 in = mulshift_1_31(dx * (i32)B[n], P->ssm_bm[e], P->ssm_bs[e]);
 #else
             const i64 in = mulshift32(dx * (i32)B[n], P->ssm_bm[e], P->ssm_bs[e]);
 #endif
-            const int16_t hn = state_store(smull(dA, hr[n]) + in, &hr[n]);
+            const int16_t hn = state_store(dA, &hr[n], in);
             yacc += (i32)hn * (i32)Cv[n];
         }
         const i64 ysum = mulshift(yacc, P->y_m[e], P->y_s[e]);
