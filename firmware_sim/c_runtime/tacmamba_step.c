@@ -275,13 +275,21 @@ static inline void permute_pairs(const int16_t *x, u32 *xp, int n) {
     }
 }
 
+/* SXTB16 with its built-in ROR #8 operand: bytes 1 and 3 sign-extended into the two int16 lanes in one
+ * instruction (ACLE has no intrinsic for the rotated form; GCC otherwise emits a separate ROR). */
+static inline u32 sxtb16_ror8(u32 v) {
+    u32 r;
+    __asm__("sxtb16 %0, %1, ror #8" : "=r"(r) : "r"(v));
+    return r;
+}
+
 static inline i32 dot_simd(const int8_t *w, const u32 *xp, const int16_t *x, int n) {
     i32 acc = 0;
     const int n4 = n & ~3;
     for (int i = 0; i < n4; i += 4) {
         u32 wv;
         __builtin_memcpy(&wv, w + i, 4);
-        const u32 w02 = __sxtb16(wv), w13 = __sxtb16((wv >> 8) | (wv << 24));
+        const u32 w02 = __sxtb16(wv), w13 = sxtb16_ror8(wv);
         acc = __smlad(w02, xp[i / 2], acc);
         acc = __smlad(w13, xp[i / 2 + 1], acc);
     }
