@@ -5,8 +5,8 @@ weights, per-channel weight scales, int16 activation scales, per-element state s
 It is NOT the firmware's arithmetic: `step_int8.onnx` (onnx_integer.py) is, bit for bit. This variant is
 kept for converters and runtimes that recognise QDQ patterns (DequantizeLinear -> MatMul ...) and would not
 accelerate an int64 integer graph; its float states make it a drop-in for step_fp32.onnx. Measured against
-the integer kernel it differs by median 2 / max 44 feature LSB teacher-forced (reports/firmware_kernel_parity.json
-before the integer graph), for the reasons listed under "Differences" below.
+the integer kernel it differs by median 2 / max 44 feature LSB per tick, teacher-forced
+(reports/firmware_kernel_parity.json, "float_qdq_variant"), for the reasons listed under "Differences" below.
 
 Built by hand with onnx.helper rather than onnxruntime.quantization.quantize_static, because that tool
 cannot express this scheme: it quantizes activations to 8 bits per tensor with its own calibrated
