@@ -18,13 +18,13 @@ import os
 import resource
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from .atomic_file import atomic_write_bytes, atomic_write_json, atomic_write_with
 from .data.errors import TactileDataError
 from .data.task_generators import TASKS
 
@@ -33,6 +33,10 @@ PAPER_NAMES = {"cnn1d": "1D-CNN", "transformer": "Transformer", "bilstm": "Bi-LS
                "tacmamba": "TacMamba"}
 # baseline sizes chosen so every model has 5-7 k parameters (see the `params` column)
 BASELINE_KWARGS = {"cnn1d": (), "transformer": (), "bilstm": (), "lstm": ()}
+# Held-out test episodes. The training recipe (TrainConfig defaults) was chosen by looking at the
+# episodes of VALIDATION_POOL_SEED; the table is scored on fresh ones, unseen while tuning.
+VALIDATION_POOL_SEED = 424242
+TEST_POOL_SEED = 20261212
 # measured training cost relative to the 1D-CNN (schedules the slow models first when --jobs > 1)
 RELATIVE_COST = {"tacmamba": 3.0, "transformer": 2.5, "bilstm": 2.0, "lstm": 1.0, "cnn1d": 1.0}
 
@@ -43,7 +47,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--models", default=",".join(TABLE_MODELS), help="comma-separated subset")
     p.add_argument("--seeds", type=int, default=2)
     p.add_argument("--history", type=int, default=5000, help="evaluation history in ticks")
-    p.add_argument("--eval-episodes", type=int, default=12)
+    p.add_argument("--eval-episodes", type=int, default=24)
     p.add_argument("--stage1-steps", type=int, default=None)
     p.add_argument("--stage2-steps", type=int, default=None)
     p.add_argument("--window", type=int, default=None, help="long training window in ticks")
@@ -134,13 +138,14 @@ def measure_inference(train_config: dict, history: int, steps: int) -> dict:
 
 def default_config(model: str, task: str, seed: int, tiny: bool):
     from .training import TrainConfig
-    # the default budget: Stage 1 on 20 short batches, readout 150 steps on 600-tick windows (batch 4) then
-    # 450 steps on 5000-tick windows (batch 2). With --jobs 2 this took about 20 min on this 2-core machine
-    # at low load (load average ~2); a budget of 150 long steps took 11.7 min and ranked the LSTM first.
-    cfg = TrainConfig(task=task, model=model, seed=seed, baseline_kwargs=BASELINE_KWARGS.get(model, ()),
-                      stage1_steps=20, short_steps=150, stage2_steps=600)
+    # the default budget is TrainConfig's: Stage 1 on 20 short batches, readout 1500 steps on 1000-tick
+    # dense windows (batch 4) then 300 steps on 5000-tick windows (batch 2). The earlier budget (150 steps
+    # on 600-tick windows, 450 long steps) left every model at <= 80%: event detection, not retention,
+    # was the bottleneck, and short steps teach it ~4x cheaper per press.
+    cfg = TrainConfig(task=task, model=model, seed=seed, baseline_kwargs=BASELINE_KWARGS.get(model, ()))
     if tiny:
-        cfg = replace(cfg, window_ticks=600, n_train_episodes=6, n_short_episodes=6, stage1_steps=2, stage2_steps=3,
+        cfg = replace(cfg, window_ticks=600, short_window_ticks=600, n_train_episodes=6, n_short_episodes=6,
+                      stage1_steps=2, stage2_steps=3,
                       short_steps=1, batch_size=2, pairs_per_class=4, noncausal_queries=2, eval_queries_per_episode=10)
     return cfg
 
@@ -152,7 +157,7 @@ def _train_and_score(m: str, task: str, seeds: int, history: int, eval_episodes:
 
     from .training import evaluate, make_pool, make_pools, train, with_overrides
     torch.set_num_threads(threads)
-    eval_pool = make_pool(task, eval_episodes, history, 424242)
+    eval_pool = make_pool(task, eval_episodes, history, TEST_POOL_SEED)
     accs, accs_all, sps, train_s, cfg, pools, res = [], [], [], [], None, None, None
     for s in range(seeds):
         cfg = with_overrides(default_config(m, task, s, tiny), **(overrides or {}))
@@ -215,7 +220,9 @@ def run_benchmark(task: str = "button", models=TABLE_MODELS, seeds: int = 2, his
     results = [{**{k: r[k] for k in order}, **{k: v for k, v in r.items() if k not in order}} for r in results]
     train_cfg = done[-1][1]
     report = {"task": task, "history": history, "results": results,
-              "protocol": {"eval_episodes": eval_episodes, "queries_per_episode": train_cfg["eval_queries_per_episode"],
+              "protocol": {"eval_episodes": eval_episodes, "test_pool_seed": TEST_POOL_SEED,
+                           "validation_pool_seed": VALIDATION_POOL_SEED,
+                           "queries_per_episode": train_cfg["eval_queries_per_episode"],
                            "metric": "count accuracy at uniformly drawn query ticks, whole history before each",
                            "training": {k: v for k, v in train_cfg.items() if k not in ("model", "seed",
                                                                                        "baseline_kwargs")},
@@ -226,15 +233,6 @@ def run_benchmark(task: str = "button", models=TABLE_MODELS, seeds: int = 2, his
               "torch_version": torch.__version__}
     write_reports(report, Path(out_dir))
     return report
-
-
-def _atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def table_markdown(report: dict) -> str:
@@ -255,13 +253,16 @@ def table_markdown(report: dict) -> str:
                      f"{r['seeds']} | {sps} |")
     p = report["protocol"]
     lines += ["", f"Accuracy: per-tick event count (`label_count`) at {p['queries_per_episode']} uniformly drawn "
-              f"query ticks in each of {p['eval_episodes']} held-out episodes, mean +- std over seeds. "
+              f"query ticks in each of {p['eval_episodes']} held-out test episodes (generator seed "
+              f"{p.get('test_pool_seed', '?')}; the training recipe was tuned on other episodes, seed "
+              f"{p.get('validation_pool_seed', '?')}), mean +- std over seeds. "
               "Latency: median time of one per-tick output with the full history seen (1 thread). "
               "Memory: peak RSS increase of that inference (0.00 = below what the allocator shows in RSS). "
               "State: bytes carried between ticks at this history (Transformer/Bi-LSTM keep the whole history). "
               f"Training windows: {p['training']['short_window_ticks']} ticks (Stage 1, first "
               f"{p['training']['short_steps']} readout steps) and {p['training']['window_ticks']} ticks (the other "
-              f"{p['training']['stage2_steps'] - p['training']['short_steps']} readout steps). "
+              f"{p['training']['stage2_steps'] - p['training']['short_steps']} readout steps), Adam lr "
+              f"{p['training']['lr']:g}, the same for every model. "
               f"Wall time of the whole run: {report['wall_seconds'] / 60:.1f} min.", ""]
     return "\n".join(lines)
 
@@ -285,17 +286,13 @@ def plot_report(report: dict, path: Path) -> None:
     ax.set_ylim(0, 100)
     ax.set_title(f"Table I on our data: task '{report['task']}', mean +- std over seeds", fontsize=10)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=110)
+    atomic_write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
     plt.close(fig)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def write_reports(report: dict, out: Path) -> None:
-    _atomic(out / "encoder_accuracy.json", json.dumps(report, indent=2))
-    _atomic(out / "encoder_table.md", table_markdown(report))
+    atomic_write_json(out / "encoder_accuracy.json", report)
+    atomic_write_bytes(out / "encoder_table.md", table_markdown(report).encode("utf-8"))
     plot_report(report, out / "encoder_accuracy.png")
 
 

@@ -41,5 +41,18 @@ def phase_uniform_weights(segments: np.ndarray) -> np.ndarray:
     return w
 
 
+def readout_tick_weights(segments: np.ndarray, uniform_frac: float) -> np.ndarray:
+    """(1 - u) * Phase-Uniform weights (Eq. 4) + u * uniform weights 1 / L; each row sums to 1. (B, L) -> (B, L).
+
+    Eq. 4 gives a 20-tick click phase the weight of a 2000-tick idle stretch, which is right for
+    learning where the count changes; Table I scores ticks uniformly, and most of those are idle ticks
+    long after an event, where the count must simply be held. u mixes the two.
+    """
+    if not 0.0 <= uniform_frac <= 1.0:
+        raise ValueError(f"readout_tick_weights: uniform_frac={uniform_frac!r} must be in [0, 1]")
+    w = phase_uniform_weights(segments)
+    return (1.0 - uniform_frac) * w + uniform_frac / w.shape[1]
+
+
 def clip_count(count: np.ndarray, n_count: int) -> np.ndarray:
     return np.minimum(np.asarray(count), n_count - 1)

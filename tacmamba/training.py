@@ -30,7 +30,7 @@ from .data.errors import TactileDataError
 from .data.task_generators import TASKS, GeneratorConfig, generate_episode
 from .encoder import TacMambaEncoder
 from .phase_segmentation import segment_index, segment_phases
-from .readout import Readout, clip_count, phase_uniform_weights
+from .readout import Readout, clip_count, readout_tick_weights
 from .temporal_discrimination import TemporalDiscriminator, discrimination_loss, sample_balanced_pairs
 
 MODELS = ("tacmamba", *BASELINES)
@@ -47,27 +47,39 @@ class TrainConfig:
     n_layers: int = 2
     d_state: int = 8
     revin: str = "none"                  # RevIN mode of every model's front end (EncoderConfig.revin)
+    # TacMamba's smallest initial Delta (EncoderConfig.dt_min): 1e-5 puts the slowest mode's time
+    # constant at 1e5 ticks, 20x the 5000-tick history, so a count written at tick 0 is still there at
+    # the end; with the encoder default 1e-4 accuracy >= 2000 ticks after an event fell to ~30%.
+    dt_min: float = 1e-5
+    # TacMamba's Delta rank (EncoderConfig.dt_rank). The auto rank ceil(16 / 16) = 1 drives all 32
+    # channels' Delta (the write gate) from one scalar; rank 4 costs 384 parameters and scored 83.1%
+    # against 82.0% in one paired run of the old budget (within seed noise, kept as the cheaper bet).
+    dt_rank: int = 4
     baseline_kwargs: tuple = ()          # ((name, value), ...) passed to the baseline constructor
     window_ticks: int = 5000             # long training windows: the evaluation's length and event density
     train_attempts_per_5000: tuple[int, int] = (2, 6)
     n_train_episodes: int = 64
     # curriculum: Stage 1 and the first `short_steps` readout steps use short, dense windows (fast steps
-    # that teach event detection), the rest the long windows (long idle gaps teach retention)
-    short_window_ticks: int = 600
-    short_attempts_per_5000: tuple[int, int] = (10, 25)
-    n_short_episodes: int = 128
-    short_steps: int = 250
+    # that teach event detection: 3-6 presses per 1000-tick window, so counts up to ~7 appear), the
+    # rest the long windows (long idle gaps teach retention). Most of the budget goes to the short
+    # windows: a 1000-tick step costs ~1/4 of a 5000-tick one and holds about as many presses.
+    short_window_ticks: int = 1000
+    short_attempts_per_5000: tuple[int, int] = (15, 30)
+    n_short_episodes: int = 512
+    short_steps: int = 1500
     batch_size: int = 4
     long_batch_size: int = 2             # batch of the long-window readout steps (0 = batch_size)
     stage1_steps: int = 20
-    stage2_steps: int = 500              # readout steps in all (short_steps of them on short windows)
-    lr: float = 5e-3
+    stage2_steps: int = 1800             # readout steps in all (short_steps of them on short windows)
+    lr: float = 1e-2                     # 5e-3 left one of two seeds counting overshoots / failed presses
     lr_final_frac: float = 0.1           # cosine decay of the readout-stage learning rate to lr * this
     pairs_per_class: int = 16
     noncausal_pairs_per_class: int = 2
     noncausal_queries: int = 8
     n_count: int = 8
     phase_loss_weight: float = 0.3
+    # readout tick weights: (1 - u) * Phase-Uniform (Eq. 4) + u * uniform (readout_tick_weights)
+    uniform_tick_weight: float = 0.5
     finetune_encoder: bool = True
     use_augmentation: bool = True
     seed: int = 0
@@ -100,6 +112,10 @@ class TrainConfig:
             raise TactileDataError(f"TrainConfig.revin={self.revin!r} must be one of {REVIN_MODES}")
         if not 2 <= int(self.n_count) <= 64:
             raise TactileDataError(f"TrainConfig.n_count={self.n_count!r} must be in [2, 64]")
+        if not 0 <= self.uniform_tick_weight <= 1:
+            raise TactileDataError(f"TrainConfig.uniform_tick_weight={self.uniform_tick_weight!r} must be in [0, 1]")
+        if not 0 < self.dt_min < 0.1:
+            raise TactileDataError(f"TrainConfig.dt_min={self.dt_min!r} must be in (0, 0.1)")
         if not 0 < self.lr_final_frac <= 1:
             raise TactileDataError(f"TrainConfig.lr_final_frac={self.lr_final_frac!r} must be in (0, 1]")
         if not (math.isfinite(self.lr) and self.lr > 0):
@@ -125,7 +141,8 @@ class TrainConfig:
 def build_model(cfg: TrainConfig) -> nn.Module:
     if cfg.model == "tacmamba":
         return TacMambaEncoder(EncoderConfig(d_model=cfg.d_model, n_layers=cfg.n_layers, d_state=cfg.d_state,
-                                             revin=cfg.revin))
+                                             revin=cfg.revin, dt_min=cfg.dt_min,
+                                             dt_rank=cfg.dt_rank))
     model = build_baseline(cfg.model, **dict(cfg.baseline_kwargs))
     if cfg.revin != "streaming":
         # same front end as TacMamba: the baselines are built with streaming RevIN, so swap in the
@@ -292,7 +309,7 @@ def train(cfg: TrainConfig, progress: bool = True, checkpoint_path: str | Path |
         bs = cfg.batch_size if pool is short_pool or cfg.long_batch_size < 1 else cfg.long_batch_size
         idx = step_rng.choice(len(pool.force), bs, replace=False)
         x, c, p, seg = _batch(pool, idx, step_rng, cfg.use_augmentation)
-        w = phase_uniform_weights(seg)
+        w = readout_tick_weights(seg, cfg.uniform_tick_weight)
         target_c = torch.as_tensor(clip_count(c, cfg.n_count))
         target_p = torch.as_tensor(p)
         with torch.set_grad_enabled(cfg.finetune_encoder):

@@ -193,6 +193,7 @@ def demo(out: str | Path = "build/demo/encoder", task: str = "button", seed: int
     # short, dense 600-tick windows only (the fast part of the curriculum); the held-out recording comes
     # from the same distribution, so this shows learning, not the 5000-tick benchmark (bench-accuracy)
     cfg = TrainConfig(task=task, seed=seed, window_ticks=600, n_train_episodes=4, n_short_episodes=96,
+                      short_window_ticks=600, short_attempts_per_5000=(10, 25),
                       stage1_steps=10, short_steps=220, stage2_steps=220)
     t0 = time.perf_counter()
     res = train(cfg, progress=not quiet, checkpoint_path=out / "encoder.ckpt")

@@ -4,7 +4,7 @@ import torch
 
 from tacmamba.data import GeneratorConfig, TactileDataError, generate_episode
 from tacmamba.phase_segmentation import segment_index, segment_phases
-from tacmamba.readout import phase_uniform_weights
+from tacmamba.readout import phase_uniform_weights, readout_tick_weights
 from tacmamba.temporal_discrimination import (
     EARLIER,
     LATER,
@@ -71,3 +71,15 @@ def test_phase_uniform_weights_eq4():
     w = phase_uniform_weights(seg)
     assert w.sum() == pytest.approx(1.0)
     assert w[0, :90].sum() == pytest.approx(0.5) and w[0, 90:].sum() == pytest.approx(0.5)
+
+
+def test_readout_tick_weights_mix_phase_uniform_and_uniform():
+    seg = np.array([[0] * 90 + [1] * 10])
+    np.testing.assert_allclose(readout_tick_weights(seg, 0.0), phase_uniform_weights(seg))
+    np.testing.assert_allclose(readout_tick_weights(seg, 1.0), np.full((1, 100), 0.01))
+    w = readout_tick_weights(seg, 0.5)
+    assert w.sum() == pytest.approx(1.0)
+    # the idle phase gets half of Eq. 4's 0.5 plus half of its 0.9 share of uniform ticks
+    assert w[0, :90].sum() == pytest.approx(0.5 * 0.5 + 0.5 * 0.9)
+    with pytest.raises(ValueError, match="uniform_frac"):
+        readout_tick_weights(seg, 1.5)

@@ -10,8 +10,8 @@ import torch
 from tacmamba.data import TactileDataError
 from tacmamba.training import TrainConfig, evaluate, load_training, make_pool, resume_state, train
 
-TINY = TrainConfig(window_ticks=600, n_train_episodes=6, n_short_episodes=6, short_steps=1, stage1_steps=3,
-                   stage2_steps=3, batch_size=2,
+TINY = TrainConfig(window_ticks=600, short_window_ticks=600, n_train_episodes=6, n_short_episodes=6, short_steps=1,
+                   stage1_steps=3, stage2_steps=3, batch_size=2,
                    pairs_per_class=4, ckpt_every=2, train_attempts_per_5000=(10, 20))
 
 
@@ -44,6 +44,10 @@ def test_config_validation():
         TrainConfig(model="gru")
     with pytest.raises(TactileDataError, match="window_ticks"):
         TrainConfig(window_ticks=10)
+    with pytest.raises(TactileDataError, match="uniform_tick_weight"):
+        TrainConfig(uniform_tick_weight=2.0)
+    with pytest.raises(TactileDataError, match="dt_min"):
+        TrainConfig(dt_min=0.0)
 
 
 def _cli(*args):
