@@ -241,10 +241,11 @@ def table_markdown(report: dict) -> str:
              "| Model | Acc. | Lat. (ms) | Mem. (MB) | State (kB) | Params | Seeds | train samples/s "
              "(Stage 1 / readout short / readout long) |",
              "|---|---|---|---|---|---|---|---|"]
-    best = max(r["accuracy"] for r in report["results"])
+    top = max(report["results"], key=lambda r: r["accuracy"])
     for r in report["results"]:
         acc = f"{100 * r['accuracy']:.2f}% +- {100 * r['accuracy_std']:.2f}"
-        if r["accuracy"] == best:
+        # bold: the best mean, and every model it does not beat by more than one seed-std (a tie)
+        if r["accuracy"] >= top["accuracy"] - max(top["accuracy_std"], r["accuracy_std"]):
             acc = f"**{acc}**"
         sps = " / ".join(f"{v:.1f}" for v in r["train_samples_per_s"].values())
         state = f"{r['state_kb']:.1f}" if "state_kb" in r else "-"
@@ -255,7 +256,8 @@ def table_markdown(report: dict) -> str:
     lines += ["", f"Accuracy: per-tick event count (`label_count`) at {p['queries_per_episode']} uniformly drawn "
               f"query ticks in each of {p['eval_episodes']} held-out test episodes (generator seed "
               f"{p.get('test_pool_seed', '?')}; the training recipe was tuned on other episodes, seed "
-              f"{p.get('validation_pool_seed', '?')}), mean +- std over seeds. "
+              f"{p.get('validation_pool_seed', '?')}), mean +- std over seeds; bold: the best mean and every "
+              "model within one seed-std of it. "
               "Latency: median time of one per-tick output with the full history seen (1 thread). "
               "Memory: peak RSS increase of that inference (0.00 = below what the allocator shows in RSS). "
               "State: bytes carried between ticks at this history (Transformer/Bi-LSTM keep the whole history). "
@@ -273,11 +275,12 @@ def plot_report(report: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6.5, 4))
-    for r in report["results"]:
+    for i, r in enumerate(sorted(report["results"], key=lambda r: -r["accuracy"])):
         ax.errorbar(r["median_us"] / 1000, 100 * r["accuracy"], yerr=100 * r["accuracy_std"], fmt="o", capsize=3)
+        # labels alternate below / above in accuracy order, so models with equal accuracy stay readable
         ax.annotate(f"{PAPER_NAMES.get(r['model'], r['model'])} ({r['params']} p)",
-                    (r["median_us"] / 1000, 100 * r["accuracy"]), textcoords="offset points", xytext=(6, 4),
-                    fontsize=8)
+                    (r["median_us"] / 1000, 100 * r["accuracy"]), textcoords="offset points",
+                    xytext=(6, -13 if i % 2 == 0 else 5), fontsize=8)
     ax.axvline(10.0, color="gray", ls="--", lw=1)
     ax.text(10.0, 2, " 10 ms = one 100 Hz tick", fontsize=8, color="gray")
     ax.set_xscale("log")
