@@ -5,9 +5,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= build/demo
-# A short Stage-1 + readout run (about a minute) so the demo finishes in minutes; the full-size run is
+# A short Stage-1 + readout run (1-2 minutes) so the demo finishes in minutes; the full-size run is
 # `python -m tacmamba train --task button --out DIR` (TrainConfig defaults) or `bench-accuracy`.
-DEMO_TRAIN_FLAGS ?= --stage1-steps 20 --short-steps 300 --stage2-steps 340 --window 1500 --episodes 24 --eval-episodes 2
+DEMO_TRAIN_FLAGS ?= --stage1-steps 20 --short-steps 300 --stage2-steps 400 --window 2000 --episodes 24 --eval-episodes 2
 
 .PHONY: venv test demo lint bench clean
 

@@ -2,6 +2,8 @@
 
     python benchmarks/readout_recipe_study.py [--seeds 2] [--jobs 2] [--only NAME ...] [--out reports]
 
+(--only re-runs those recipes and keeps the other rows of an existing report.)
+
 Each named recipe below is TrainConfig's defaults with a few fields put back to earlier values; each
 is trained for every seed and scored like Table I (count accuracy at 100 uniformly drawn query ticks
 per 5000-tick episode), but on the validation pool (generator seed VALIDATION_POOL_SEED) that the
@@ -14,6 +16,7 @@ Writes reports/encoder_recipe_study.json and reports/encoder_recipe_study.md.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -37,7 +40,8 @@ RECIPES = {   # key: (what changed, TrainConfig overrides)
               {**FIRST, "dt_min": 1e-5, "uniform_tick_weight": 0.5, "dt_rank": 4, "short_window_ticks": 1000,
                "short_attempts_per_5000": (15, 30), "n_short_episodes": 512, "short_steps": 1500,
                "stage2_steps": 1800}),
-    "lr": ("+ lr 1e-2 (today's TrainConfig defaults)", {}),
+    "lr": ("+ lr 1e-2", {"dt_min": 1e-5}),
+    "dt": ("+ back to the encoder's own dt_min 1e-4 (today's TrainConfig defaults)", {}),
 }
 
 
@@ -68,8 +72,10 @@ def markdown(report: dict) -> str:
                      + f" | {np.mean([r['train_seconds'] for r in rows]):.0f} |")
     lines += ["", f"TacMamba, task button, {report['eval_episodes']} validation episodes of 5000 ticks (generator "
               f"seed {report['validation_pool_seed']}), 100 query ticks each. Each recipe lists only what "
-              "differs from today's TrainConfig defaults in `benchmarks/readout_recipe_study.py`. "
-              f"Command: `{report['command']}`.", ""]
+              "differs from today's TrainConfig defaults in `benchmarks/readout_recipe_study.py`; training "
+              "times are wall seconds with two runs sharing the 2 cores. "
+              "Command: `python benchmarks/readout_recipe_study.py` (all rows; `--only NAME` re-runs one row, "
+              f"last run: `{report['command']}`).", ""]
     return "\n".join(lines)
 
 
@@ -93,12 +99,16 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as ex:
         rows = list(ex.map(run_one, *zip(*tasks)))
+    out = Path(args.out)
+    # an --only run updates its recipes' rows in an existing report and keeps the others
+    old = out / "encoder_recipe_study.json"
+    kept = json.loads(old.read_text())["recipes"] if args.only and old.is_file() else {}
+    recipes = {n: kept.get(n) for n in RECIPES if n in kept or n in names}
+    recipes.update({n: [r for r in rows if r["recipe"] == n] for n in names})
     report = {"model": "tacmamba", "task": "button", "eval_episodes": args.eval_episodes,
               "validation_pool_seed": VALIDATION_POOL_SEED, "wall_seconds": time.perf_counter() - t0,
-              "command": "python benchmarks/readout_recipe_study.py " + " ".join(argv or sys.argv[1:]),
-              "descriptions": {n: RECIPES[n][0] for n in names},
-              "recipes": {n: [r for r in rows if r["recipe"] == n] for n in names}}
-    out = Path(args.out)
+              "command": " ".join(["python benchmarks/readout_recipe_study.py", *(argv or sys.argv[1:])]),
+              "descriptions": {n: RECIPES[n][0] for n in recipes}, "recipes": recipes}
     atomic_write_json(out / "encoder_recipe_study.json", report)
     atomic_write_bytes(out / "encoder_recipe_study.md", markdown(report).encode("utf-8"))
     print(markdown(report))

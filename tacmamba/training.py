@@ -47,10 +47,10 @@ class TrainConfig:
     n_layers: int = 2
     d_state: int = 8
     revin: str = "none"                  # RevIN mode of every model's front end (EncoderConfig.revin)
-    # TacMamba's smallest initial Delta (EncoderConfig.dt_min): 1e-5 puts the slowest mode's time
-    # constant at 1e5 ticks, 20x the 5000-tick history, so a count written at tick 0 is still there at
-    # the end; with the encoder default 1e-4 accuracy >= 2000 ticks after an event fell to ~30%.
-    dt_min: float = 1e-5
+    # TacMamba's smallest initial Delta (EncoderConfig.dt_min). 1e-5 held counts better under the first,
+    # short budget, but with the full recipe 1e-4 scored as well (benchmarks/readout_recipe_study.py) and
+    # its slow modes stay within the int16 firmware state's resolution.
+    dt_min: float = 1e-4
     # TacMamba's Delta rank (EncoderConfig.dt_rank). The auto rank ceil(16 / 16) = 1 drives all 32
     # channels' Delta (the write gate) from one scalar; rank 4 costs 384 parameters and scored 83.1%
     # against 82.0% in one paired run of the old budget (within seed noise, kept as the cheaper bet).
