@@ -47,9 +47,9 @@ class TrainConfig:
     n_layers: int = 2
     d_state: int = 8
     revin: str = "none"                  # RevIN mode of every model's front end (EncoderConfig.revin)
-    # TacMamba's smallest initial Delta (EncoderConfig.dt_min). 1e-5 held counts better under the first,
-    # short budget, but with the full recipe 1e-4 scored as well (benchmarks/readout_recipe_study.py) and
-    # its slow modes stay within the int16 firmware state's resolution.
+    # TacMamba's smallest initial Delta (EncoderConfig.dt_min). 1e-5 held counts longer under the first,
+    # short budget, but with the full recipe the encoder's own 1e-4 scored as well (96.8% vs 96.1% on the
+    # validation episodes, benchmarks/readout_recipe_study.py), so the default is kept.
     dt_min: float = 1e-4
     # TacMamba's Delta rank (EncoderConfig.dt_rank). The auto rank ceil(16 / 16) = 1 drives all 32
     # channels' Delta (the write gate) from one scalar; rank 4 costs 384 parameters and scored 83.1%
