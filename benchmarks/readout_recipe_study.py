@@ -102,15 +102,23 @@ def main(argv=None) -> int:
     out = Path(args.out)
     # an --only run updates its recipes' rows in an existing report and keeps the others
     old = out / "encoder_recipe_study.json"
-    kept = json.loads(old.read_text())["recipes"] if args.only and old.is_file() else {}
+    try:
+        kept = json.loads(old.read_text())["recipes"] if args.only and old.is_file() else {}
+    except (OSError, ValueError, KeyError) as e:
+        print(f"error: cannot merge into {old}: {e!r} (delete it or run every recipe)", file=sys.stderr)
+        return 2
     recipes = {n: kept.get(n) for n in RECIPES if n in kept or n in names}
     recipes.update({n: [r for r in rows if r["recipe"] == n] for n in names})
     report = {"model": "tacmamba", "task": "button", "eval_episodes": args.eval_episodes,
               "validation_pool_seed": VALIDATION_POOL_SEED, "wall_seconds": time.perf_counter() - t0,
               "command": " ".join(["python benchmarks/readout_recipe_study.py", *(argv or sys.argv[1:])]),
               "descriptions": {n: RECIPES[n][0] for n in recipes}, "recipes": recipes}
-    atomic_write_json(out / "encoder_recipe_study.json", report)
-    atomic_write_bytes(out / "encoder_recipe_study.md", markdown(report).encode("utf-8"))
+    try:
+        atomic_write_json(out / "encoder_recipe_study.json", report)
+        atomic_write_bytes(out / "encoder_recipe_study.md", markdown(report).encode("utf-8"))
+    except OSError as e:
+        print(f"error: cannot write the report to --out {out}: {e}", file=sys.stderr)
+        return 2
     print(markdown(report))
     return 0
 
