@@ -95,10 +95,6 @@ def main(argv=None) -> int:
         return 2
     from tacmamba.accuracy_benchmark import VALIDATION_POOL_SEED
     from tacmamba.atomic_file import atomic_write_bytes, atomic_write_json
-    tasks = [(n, RECIPES[n][1], s, args.eval_episodes) for n in names for s in range(args.seeds)]
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as ex:
-        rows = list(ex.map(run_one, *zip(*tasks)))
     out = Path(args.out)
     # an --only run updates its recipes' rows in an existing report and keeps the others
     old = out / "encoder_recipe_study.json"
@@ -107,6 +103,10 @@ def main(argv=None) -> int:
     except (OSError, ValueError, KeyError) as e:
         print(f"error: cannot merge into {old}: {e!r} (delete it or run every recipe)", file=sys.stderr)
         return 2
+    tasks = [(n, RECIPES[n][1], s, args.eval_episodes) for n in names for s in range(args.seeds)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as ex:
+        rows = list(ex.map(run_one, *zip(*tasks)))
     recipes = {n: kept.get(n) for n in RECIPES if n in kept or n in names}
     recipes.update({n: [r for r in rows if r["recipe"] == n] for n in names})
     report = {"model": "tacmamba", "task": "button", "eval_episodes": args.eval_episodes,
