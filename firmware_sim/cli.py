@@ -12,20 +12,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from tacmamba.atomic_file import atomic_write_with
 
 from .adc_model import ADCConfig
 from .errors import FirmwareSimError, ToolchainMissing
 from .firmware_loop import POLICIES, LoopConfig, simulate
 from .mcu_profiles import DEFAULT_PROFILE, PROFILES, get_profile
 from .state_link import LINKS, LinkConfig
-from .timing_report import publish, timing_dict, write_json_atomic
+from .timing_report import timing_dict, write_json_atomic
 
 DEFAULT_REPORT = Path("reports") / "firmware_budget.md"
 
@@ -70,14 +70,7 @@ def _load_force(path: str | None, n_channels: int, ticks: int | None, seed: int)
 
 
 def _atomic_npz(path: Path, **arrays) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, **arrays)
-        publish(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write_with(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
 def cmd_run(args) -> int:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -12,8 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from tacmamba.atomic_file import atomic_write_with  # noqa: E402
+
 from .firmware_loop import LoopResult  # noqa: E402
-from .timing_report import publish  # noqa: E402
 
 
 def plot_timeline(res: LoopResult, force_N: np.ndarray, path: Path, title: str = "") -> None:
@@ -65,14 +64,7 @@ def plot_timeline(res: LoopResult, force_N: np.ndarray, path: Path, title: str =
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        publish(tmp, path)
+        atomic_write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)

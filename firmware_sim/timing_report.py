@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from tacmamba.atomic_file import atomic_write_bytes
 
 from .firmware_loop import LoopResult
 
@@ -59,24 +59,6 @@ def timing_dict(res: LoopResult, ram_state_bytes: int, flash_weight_bytes: int,
     return out
 
 
-def publish(tmp: str | Path, path: Path) -> None:
-    """Give a finished temp file the usual permissions (mkstemp makes it 0600) and rename it over `path`."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    os.replace(tmp, path)
-
-
 def write_json_atomic(path: Path, data: dict) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2, allow_nan=False)
-            fh.write("\n")
-        publish(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """JSON to `path` via tacmamba's atomic writer; NaN/inf raise instead of writing invalid JSON."""
+    atomic_write_bytes(path, (json.dumps(data, indent=2, allow_nan=False) + "\n").encode("utf-8"))

@@ -13,12 +13,12 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .atomic_file import atomic_write_bytes, atomic_write_with
 from .data.errors import TactileDataError
 from .data.task_generators import TASKS
 
@@ -50,14 +50,6 @@ def add_parser(subparsers) -> None:
     e.set_defaults(func=run_eval)
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
-
-
 def plot_curves(log: dict, path: Path, title: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -79,12 +71,8 @@ def plot_curves(log: dict, path: Path, title: str) -> None:
         ax.set_ylabel("cross entropy")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=100)
+    atomic_write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=100))
     plt.close(fig)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def run_train(args) -> int:
@@ -119,7 +107,7 @@ def run_train(args) -> int:
                       seed=cfg.seed)
         log = dict(res.log, train_config=cfg.to_dict(), train_seconds=train_s, eval=ev,
                    eval_episodes=args.eval_episodes, eval_ticks=cfg.eval_ticks)
-        _atomic_text(out / "train_log.json", json.dumps(log, indent=1))
+        atomic_write_bytes(out / "train_log.json", json.dumps(log, indent=1).encode("utf-8"))
         plot_curves(res.log, out / "loss_curves.png", f"TacMamba on '{cfg.task}' (seed {cfg.seed})")
         sps = res.log["samples_per_s"]
         print(f"[train] {cfg.task}: {res.log['params']} params, {train_s:.0f} s, training samples/s "
@@ -156,11 +144,8 @@ def run_eval(args) -> int:
         pred_phase = lp[0].argmax(-1).numpy().astype(np.int64)
         if args.predictions:
             p = Path(args.predictions)
-            p.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, pred_count=pred_count, pred_phase=pred_phase, t_s=rec.t_s, valid=rec.valid)
-            os.replace(tmp, p)
+            atomic_write_with(p, lambda fh: np.savez(fh, pred_count=pred_count, pred_phase=pred_phase,
+                                                      t_s=rec.t_s, valid=rec.valid))
             print(f"[eval] wrote {p} ({pred_count.size} ticks)")
         print(f"[eval] {rec.n_samples} ticks, predicted final count {int(pred_count[-1])}")
         if "label_count" in rec.labels:
