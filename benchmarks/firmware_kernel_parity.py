@@ -81,7 +81,7 @@ def main() -> int:
     from encoder_export.onnx_qdq import build_qdq_model
     from encoder_export.parity import lsb_distribution, onnx_vs_kernel_lsb, ort_session
     from tacmamba.checkpoint import load_checkpoint
-    from tacmamba.data import GeneratorConfig, generate_batch
+    from tactile_data import GeneratorConfig, generate_batch
 
     if args.image:
         if not args.checkpoint:

@@ -17,8 +17,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tacmamba.data import TASKS, GeneratorConfig, SensorConfig, generate_episode  # noqa: E402
-from tacmamba.phase_segmentation import (  # noqa: E402
+from tactile_data import TASKS, GeneratorConfig, SensorConfig, generate_episode  # noqa: E402
+from tactile_data.phase_segmentation import (  # noqa: E402
     SegmentationConfig,
     boundaries,
     boundary_f1,

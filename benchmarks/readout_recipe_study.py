@@ -93,8 +93,8 @@ def main(argv=None) -> int:
         print(f"error: unknown recipe(s) {unknown} (choose from {list(RECIPES)}) or --seeds/--jobs < 1",
               file=sys.stderr)
         return 2
+    from tacbase.atomic_output import atomic_write_bytes, atomic_write_json
     from tacmamba.accuracy_benchmark import VALIDATION_POOL_SEED
-    from tacmamba.atomic_file import atomic_write_bytes, atomic_write_json
     out = Path(args.out)
     # an --only run updates its recipes' rows in an existing report and keeps the others
     old = out / "encoder_recipe_study.json"

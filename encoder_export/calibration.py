@@ -5,7 +5,7 @@ mamba_block.MambaMixer.forward and revin.RevIN.normalize) and keeps every interm
 integer step quantizes, including the SSM state at every tick (via the same linear scan). Tests check
 that its feature equals `encoder(x)`, so the ranges belong to the model that is exported.
 
-Calibration streams come from the data stage's task generators (`tacmamba.data`) or from recordings.
+Calibration streams come from the data stage's task generators (`tactile_data`) or from recordings.
 """
 
 from __future__ import annotations
@@ -134,7 +134,7 @@ def calibration_ranges(encoder: TacMambaEncoder, streams: np.ndarray, batch: int
 def tactile_streams(n: int, length: int, n_channels: int, seed: int, tasks=("button", "fries", "cloth")) -> np.ndarray:
     """n generated 100 Hz force streams (n, length, n_channels) cycling through `tasks` (channels = independent
     episodes of the same task)."""
-    from tacmamba.data import GeneratorConfig, generate_batch
+    from tactile_data import GeneratorConfig, generate_batch
 
     out = np.zeros((n, length, n_channels), np.float32)
     for i in range(n):

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from tacbase.errors import ToolkitError
 
-class ExportError(RuntimeError):
+
+class ExportError(ToolkitError, RuntimeError):
     """Base class: anything the export CLI reports as `error: ...` (exit code 2)."""
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from tacmamba.atomic_file import atomic_write_json
+from tacbase.atomic_output import atomic_write_json
 from tacmamba.checkpoint import CheckpointError, load_checkpoint
 from tacmamba.config import EncoderConfig
 from tacmamba.encoder import TacMambaEncoder
@@ -64,7 +64,7 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
     log(f"[1/6] calibrating on {calib_streams} generated tactile streams x {calib_ticks} ticks ({source})")
     cal = tactile_streams(calib_streams, calib_ticks, cfg.n_channels, seed=1000 + seed)
     ranges = calibration_ranges(encoder, cal, batch=2)
-    cal_info = {"source": "tacmamba.data task generators (button, fries, cloth)", "streams": calib_streams,
+    cal_info = {"source": "tactile_data task generators (button, fries, cloth)", "streams": calib_streams,
                 "ticks": calib_ticks, "seed": 1000 + seed}
     image = quantize_encoder(encoder, ranges, profile=profile, calibration_info=cal_info,
                              ssm_state_bits=ssm_state_bits)

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tacmamba.atomic_file import atomic_write_bytes
+from tacbase.atomic_output import atomic_write_bytes
 
 from .errors import ImageFormatError
 

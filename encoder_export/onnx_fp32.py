@@ -22,7 +22,7 @@ import onnx
 import torch
 from onnx import TensorProto, helper
 
-from tacmamba.atomic_file import atomic_write_bytes
+from tacbase.atomic_output import atomic_write_bytes
 from tacmamba.encoder import EncoderState, TacMambaEncoder
 
 from .errors import ExportError

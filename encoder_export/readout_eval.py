@@ -1,7 +1,7 @@
 """Readout accuracy of float vs quantized features: the accuracy drop the quantization costs.
 
 Protocol (the data issue's count evaluation): held-out episodes of the checkpoint's task from
-tacmamba.data's generator, L = 5000 ticks; at every 25th tick from tick 100 a readout predicts
+tactile_data's generator, L = 5000 ticks; at every 25th tick from tick 100 a readout predicts
 label_count (events so far, clipped to the readout's classes) from the encoder feature, and accuracy
 is the fraction of correct queries. The readout is the checkpoint's trained `tacmamba.readout.Readout`
 (module "readout", as `python -m tacmamba train` saves it) when present; otherwise a ridge-regularised
@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from tacmamba.data import TASKS, GeneratorConfig, generate_batch
+from tactile_data import TASKS, GeneratorConfig, generate_batch
 
 from .parity import ort_rollout
 

@@ -1,7 +1,10 @@
 """Error types of the FEM stage; the CLI turns each into ``error: ...`` and exit code 2."""
 
 
-class FemError(Exception):
+from tacbase.errors import ToolkitError
+
+
+class FemError(ToolkitError):
     """Base class of every error the FEM stage raises on purpose."""
 
 

@@ -1,7 +1,10 @@
 """Error types of the fingertip CAD stage (caught by the CLI and reported as ``error: ...``)."""
 
 
-class CadError(Exception):
+from tacbase.errors import ToolkitError
+
+
+class CadError(ToolkitError):
     """Base class for every error this package raises on bad input or a failed build."""
 
 

@@ -101,7 +101,7 @@ def build_image(d_model: int, n_layers: int, seed: int = 0, calib_ticks: int = 6
 def probe_stream(n_ticks: int, seed: int = 0) -> np.ndarray:
     """Q12 force samples of a button episode around its first press (so saturating paths are exercised)."""
     from encoder_export.integer_kernel import quantize_input
-    from tacmamba.data import GeneratorConfig, generate_batch
+    from tactile_data import GeneratorConfig, generate_batch
 
     x, labels = generate_batch(GeneratorConfig(task="button", length_ticks=1000), 1, seed)
     f = x[0, :, 0]

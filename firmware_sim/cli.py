@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tacmamba.atomic_file import atomic_write_with
+from tacbase.atomic_output import atomic_write_with
 
 from .adc_model import ADCConfig
 from .errors import FirmwareSimError, ToolchainMissing
@@ -43,8 +43,8 @@ def _int_list(text: str, name: str) -> list[int]:
 def _load_force(path: str | None, n_channels: int, ticks: int | None, seed: int) -> tuple[np.ndarray, str]:
     """(force (T, C) newtons at 100 Hz, description). Default: a generated button-pressing episode."""
     if path is None:
-        from tacmamba.data import GeneratorConfig
-        from tacmamba.data.task_generators import generate_episode
+        from tactile_data import GeneratorConfig
+        from tactile_data.task_generators import generate_episode
 
         n = ticks or 5000
         rng = np.random.default_rng(seed)
@@ -52,8 +52,8 @@ def _load_force(path: str | None, n_channels: int, ticks: int | None, seed: int)
                for _ in range(n_channels)]
         force = np.stack([e.true_force_N[:n] for e in eps], axis=1).astype(np.float64)
         return force, f"generated button episode (seed {seed}, true contact force before the ADC)"
-    from tacmamba.data import TactileDataError
-    from tacmamba.data.recordings import load_recording, resample
+    from tactile_data import TactileDataError
+    from tactile_data.recordings import load_recording, resample
 
     try:
         rec = load_recording(path)
@@ -269,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="simulate the firmware loop of an image on one MCU profile")
     r.add_argument("--image", required=True, help="tacmamba.fwimg from encoder_export")
     r.add_argument("--profile", default=DEFAULT_PROFILE, help=f"one of: {', '.join(PROFILES)}")
-    r.add_argument("--input", help="recording .npz/.csv (tacmamba.data format); default: a generated episode")
+    r.add_argument("--input", help="recording .npz/.csv (tactile_data format); default: a generated episode")
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--ticks", type=int, default=None, help="limit the number of ticks (default 5000 / whole input)")
     r.add_argument("--policy", default="skip", choices=POLICIES, help="overrun policy")

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from tacbase.errors import ToolkitError
 
-class FirmwareSimError(RuntimeError):
+
+class FirmwareSimError(ToolkitError, RuntimeError):
     """A bad input (file, parameter, image) or a failed build/emulation; the message names what and why."""
 
 

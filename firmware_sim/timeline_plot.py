@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from tacmamba.atomic_file import atomic_write_with  # noqa: E402
+from tacbase.atomic_output import atomic_write_with  # noqa: E402
 
 from .firmware_loop import LoopResult  # noqa: E402
 

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic_file import atomic_write_bytes, atomic_write_json, atomic_write_with
-from .data.errors import TactileDataError
-from .data.task_generators import TASKS
+from tacbase.atomic_output import atomic_write_bytes, atomic_write_json, atomic_write_with
+from tactile_data.errors import TactileDataError
+from tactile_data.task_generators import TASKS
 
 TABLE_MODELS = ("cnn1d", "transformer", "bilstm", "lstm", "tacmamba")
 PAPER_NAMES = {"cnn1d": "1D-CNN", "transformer": "Transformer", "bilstm": "Bi-LSTM", "lstm": "Single-LSTM",

@@ -22,7 +22,9 @@ from pathlib import Path
 
 import torch
 
-from .atomic_file import atomic_write_bytes
+from tacbase.atomic_output import atomic_write_bytes
+from tacbase.errors import ToolkitError
+
 from .config import ConfigError, EncoderConfig
 from .encoder import TacMambaEncoder
 
@@ -30,7 +32,7 @@ MAGIC = b"TACMCKPT"
 FORMAT_VERSION = 1
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(ToolkitError, RuntimeError):
     """The file is not a readable TacMamba checkpoint of this version; the message names the file and why."""
 
 

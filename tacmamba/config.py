@@ -11,10 +11,12 @@ import json
 import math
 from dataclasses import asdict, dataclass, fields
 
+from tacbase.errors import ToolkitError
+
 REVIN_MODES = ("streaming", "window", "none")
 
 
-class ConfigError(ValueError):
+class ConfigError(ToolkitError, ValueError):
     """A configuration value is out of range; the message names the field, the value and the range."""
 
 

@@ -1,6 +1,6 @@
 """``python -m tacmamba data check FILE`` and ``data generate`` (wired into the CLI by tacmamba.cli).
 
-``check`` validates a recording (see :mod:`tacmamba.data.recordings`) and prints its summary;
+``check`` validates a recording (see :mod:`tactile_data.recordings`) and prints its summary;
 ``generate`` writes a synthetic episode as a recording (NPZ with ``label_*`` arrays, or CSV).
 """
 
@@ -11,9 +11,9 @@ import sys
 
 import numpy as np
 
-from .data.errors import TactileDataError
-from .data.recordings import from_arrays, load_recording, save_recording
-from .data.task_generators import TASKS, GeneratorConfig, generate_episode
+from tactile_data.errors import TactileDataError
+from tactile_data.recordings import from_arrays, load_recording, save_recording
+from tactile_data.task_generators import TASKS, GeneratorConfig, generate_episode
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -1,6 +1,6 @@
 """Stage 1: self-supervised Ternary Temporal Discrimination (paper Sec. III-B.1, Eq. 3).
 
-The automatic segmentation (:mod:`tacmamba.phase_segmentation`) splits each stream into sub-task
+The automatic segmentation (:mod:`tactile_data.phase_segmentation`) splits each stream into sub-task
 phases P_1..P_K. A pair of encoder states (h_i, h_j) at ticks t_i, t_j is labelled by the order of
 their phases: y_ij = 0 (t_i earlier: phase(i) < phase(j)), 1 (t_i ~ t_j: same phase), 2 (t_i later).
 Because the encoder is causal, h_t can only tell which phase it is in by remembering how many
@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .data.errors import TactileDataError
+from tactile_data.errors import TactileDataError
 
 EARLIER, SAME, LATER = 0, 1, 2
 

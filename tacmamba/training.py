@@ -23,13 +23,14 @@ import numpy as np
 import torch
 from torch import nn
 
+from tactile_data.augmentation import AugmentConfig, augment
+from tactile_data.errors import TactileDataError
+from tactile_data.phase_segmentation import segment_index, segment_phases
+from tactile_data.task_generators import TASKS, GeneratorConfig, generate_episode
+
 from .baselines import BASELINES, build_baseline
 from .config import EncoderConfig
-from .data.augmentation import AugmentConfig, augment
-from .data.errors import TactileDataError
-from .data.task_generators import TASKS, GeneratorConfig, generate_episode
 from .encoder import TacMambaEncoder
-from .phase_segmentation import segment_index, segment_phases
 from .readout import Readout, clip_count, readout_tick_weights
 from .temporal_discrimination import TemporalDiscriminator, discrimination_loss, sample_balanced_pairs
 

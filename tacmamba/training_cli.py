@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic_file import atomic_write_bytes, atomic_write_with
-from .data.errors import TactileDataError
-from .data.task_generators import TASKS
+from tacbase.atomic_output import atomic_write_bytes, atomic_write_with
+from tactile_data.errors import TactileDataError
+from tactile_data.task_generators import TASKS
 
 
 def add_parser(subparsers) -> None:
@@ -125,8 +125,9 @@ def run_train(args) -> int:
 def run_eval(args) -> int:
     import torch
 
+    from tactile_data.recordings import load_recording, resample
+
     from .checkpoint import CheckpointError
-    from .data.recordings import load_recording, resample
     from .training import load_training
     try:
         enc, head, extra = load_training(args.checkpoint)
@@ -169,8 +170,9 @@ def demo(out: str | Path = "build/demo/encoder", task: str = "button", seed: int
     Returns {"accuracy": float, "checkpoint": str, "recording": str, "train_seconds": float}."""
     import torch
 
-    from .data.recordings import from_arrays, save_recording
-    from .data.task_generators import GeneratorConfig, generate_episode
+    from tactile_data.recordings import from_arrays, save_recording
+    from tactile_data.task_generators import GeneratorConfig, generate_episode
+
     from .training import TrainConfig, train
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

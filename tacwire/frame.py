@@ -58,6 +58,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from cobs import cobs
 
+from tacbase.errors import ToolkitError
+
 WIRE_VERSION = 1
 MAX_PAYLOAD_ELEMENTS = 4096
 HEADER = struct.Struct("<BBBBIQHH")
@@ -70,7 +72,7 @@ MAX_ENCODED_BYTES = MAX_BODY_BYTES + MAX_BODY_BYTES // 254 + 1
 DELIMITER = b"\x00"
 
 
-class WireError(ValueError):
+class WireError(ToolkitError, ValueError):
     """A frame that cannot be put on the wire (bad field value, payload type or range)."""
 
 

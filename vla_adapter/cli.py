@@ -45,7 +45,7 @@ def _add_lerobot(sub) -> None:
 
 
 def _run_lerobot(args) -> int:
-    from vla_adapter.stage2.demo_export import export_demos
+    from stage2.demo_export import export_demos
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_demo(sub)
     _add_lerobot(sub)
     try:
-        from vla_adapter.stage2 import bench as stage2_bench
+        from stage2 import bench as stage2_bench
     except ImportError:
         stage2_bench = None
     if stage2_bench is not None:

@@ -3,7 +3,7 @@ projector -> openpi-client websocket -> policy stand-in on 127.0.0.1, at ~1 Hz, 
 from force sample to available token.
 
 Until ``firmware_sim`` exists the device is ``device_standin.EncoderStepSource`` (float16 payload);
-the force trace is one sequential-button-pressing episode from ``tacmamba.data.task_generators``.
+the force trace is one sequential-button-pressing episode from ``tactile_data.task_generators``.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def _encoder(cfg: DemoConfig):
 
 
 def _button_force(seed: int, length_ticks: int) -> np.ndarray:
-    from tacmamba.data.task_generators import GeneratorConfig, generate_episode
+    from tactile_data.task_generators import GeneratorConfig, generate_episode
 
     ep = generate_episode(GeneratorConfig(task="button", length_ticks=length_ticks), np.random.default_rng(seed))
     return ep.force_N

@@ -2,8 +2,6 @@ import numpy as np
 import pytest
 import torch
 
-from tacmamba.data import GeneratorConfig, TactileDataError, generate_episode
-from tacmamba.phase_segmentation import segment_index, segment_phases
 from tacmamba.readout import phase_uniform_weights, readout_tick_weights
 from tacmamba.temporal_discrimination import (
     EARLIER,
@@ -14,6 +12,8 @@ from tacmamba.temporal_discrimination import (
     relation_labels,
     sample_balanced_pairs,
 )
+from tactile_data import GeneratorConfig, TactileDataError, generate_episode
+from tactile_data.phase_segmentation import segment_index, segment_phases
 
 
 def _segments(n=6, seed=0):

@@ -3,7 +3,7 @@
 Each episode is a long idle stream with a few sparse contact events (transient samples < 5 %):
 
 * ``button`` - sequential button pressing. Presses use a real tactile switch curve
-  (:mod:`tacmamba.data.click_model`): normal presses click; failed presses stop above the bump (no
+  (:mod:`tactile_data.click_model`): normal presses click; failed presses stop above the bump (no
   click); overshoots drive far into bottom-out; double presses click twice in quick succession.
 * ``fries`` - french-fry pick-and-place into an opaque box: grasp onset (Hertz-like ramp), hold under
   load while transporting (creep, lift transient, arm vibration), ramped release into the box. Failure

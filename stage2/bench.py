@@ -9,7 +9,7 @@ variant and evaluated closed loop at several training steps on 50 episodes = 10 
 * ``vision_only``: z_tac masked out (the pi0.5 baseline's information), standard uniform sampling;
 * ``tactile_uniform``: z_tac from the encoder state, standard uniform sampling p(t) = 1/T;
 * ``tactile_phase_uniform``: z_tac, Phase-Uniform Sampling p(t in P_k) = 1/(K |P_k|) (Eq. 2) over
-  the phases found by the Stage-1 automatic segmentation (``tacmamba.phase_segmentation``).
+  the phases found by the Stage-1 automatic segmentation (``tactile_data.phase_segmentation``).
 
 Outputs: ``reports/stage2.json`` (results of both tasks are merged: running one task replaces only
 its rows), ``reports/stage2_success.png`` and ``reports/stage2.md``.
@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from vla_adapter.stage2.phase_sampling import StepSampler
+from stage2.phase_sampling import StepSampler
 
 VARIANTS = ("vision_only", "tactile_uniform", "tactile_phase_uniform")
 TASKS = ("button", "fries")
@@ -68,10 +68,10 @@ class BenchConfig:
 
 def make_task(name: str, max_steps: int | None = None):
     if name == "button":
-        from vla_adapter.stage2.button_task import ButtonTask, ButtonTaskConfig
+        from stage2.button_task import ButtonTask, ButtonTaskConfig
 
         return ButtonTask(ButtonTaskConfig() if max_steps is None else ButtonTaskConfig(max_steps=max_steps))
-    from vla_adapter.stage2.fries_task import FriesTask, FriesTaskConfig
+    from stage2.fries_task import FriesTask, FriesTaskConfig
 
     return FriesTask(FriesTaskConfig() if max_steps is None else FriesTaskConfig(max_steps=max_steps))
 
@@ -108,7 +108,7 @@ class Demos:
 
 
 def record_demos(task, encoder, n: int, seed: int) -> Demos:
-    from tacmamba.phase_segmentation import segment_index, segment_phases
+    from tactile_data.phase_segmentation import segment_index, segment_phases
 
     ticks = task.cfg.ticks_per_step
     init = np.arange(n) + 1_000_000 * (seed + 1)
@@ -196,7 +196,7 @@ def expert_ceiling(task, n_positions: int, n_trials: int, seed: int) -> dict:
 
 
 def train_and_eval(variant: str, demos: Demos, task, encoder, cfg: BenchConfig, progress) -> list[dict]:
-    from vla_adapter.stage2.policy import StandInVLA
+    from stage2.policy import StandInVLA
 
     torch.manual_seed(cfg.seed + 101)
     policy = StandInVLA(task.visual_dim, task.proprio_dim, encoder.feature_dim, task.n_actions, width=cfg.width,

@@ -1,6 +1,6 @@
 """Time profile of a fingertip pressing a real tactile switch, sampled at the sensor rate.
 
-The switch's measured F(d) (:mod:`tacmamba.data.switch_curves`) is driven by a kinematic press
+The switch's measured F(d) (:mod:`tactile_data.switch_curves`) is driven by a kinematic press
 trajectory d(t): approach at constant speed, hold at the commanded depth, retract. Beyond the switch's
 travel the key has bottomed out and the force rises with the fingertip pad's stiffness. At 10-30 mm/s
 the 0.5-1.5 mm snap-through region lasts a few 10 ms ticks, so the click shows as a sharp force drop

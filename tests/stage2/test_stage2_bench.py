@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from vla_adapter.stage2.button_task import DONE, GOTO0, PRESS, RETRACT, ButtonTask
-from vla_adapter.stage2.fries_task import FriesTask
-from vla_adapter.stage2.phase_sampling import StepSampler, step_weights
+from stage2.button_task import DONE, GOTO0, PRESS, RETRACT, ButtonTask
+from stage2.fries_task import FriesTask
+from stage2.phase_sampling import StepSampler, step_weights
 
 
 def test_phase_uniform_weights_follow_eq2():
@@ -101,7 +101,7 @@ def test_fries_blind_counting():
 
 
 def test_bench_smoke_writes_contract(tmp_path):
-    from vla_adapter.stage2.bench import BenchConfig, run_bench
+    from stage2.bench import BenchConfig, run_bench
 
     cfg = BenchConfig(task="button", n_demos=12, train_steps=(5, 10), n_positions=2, n_trials=1, width=16,
                       max_steps=40)
@@ -117,8 +117,8 @@ def test_bench_smoke_writes_contract(tmp_path):
 
 
 def test_demo_export_to_lerobot(tmp_path):
+    from stage2.demo_export import export_demos
     from vla_adapter.lerobot_export import read_lerobot_v3
-    from vla_adapter.stage2.demo_export import export_demos
 
     s = export_demos("button", 3, tmp_path / "ds")
     back = read_lerobot_v3(tmp_path / "ds")

@@ -2,7 +2,7 @@
 
 Standard uniform sampling draws a policy step t with p(t) = 1/T over all steps of all trajectories,
 so long idle phases dominate the batch. Phase-Uniform Sampling decomposes each trajectory into its K
-sub-task phases P_1..P_K (the Stage-1 automatic segmentation, ``tacmamba.phase_segmentation``) and
+sub-task phases P_1..P_K (the Stage-1 automatic segmentation, ``tactile_data.phase_segmentation``) and
 draws
 
     p(t in P_k) = 1 / (K * |P_k|)                                                        (Eq. 2)

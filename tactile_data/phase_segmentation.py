@@ -27,8 +27,8 @@ from scipy.ndimage import percentile_filter
 from scipy.optimize import linear_sum_assignment
 from scipy.signal import savgol_filter
 
-from .data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING
-from .data.errors import TactileDataError
+from .click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING
+from .errors import TactileDataError
 
 
 @dataclass(frozen=True)

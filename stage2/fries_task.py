@@ -9,7 +9,7 @@ closing, an abrupt drop to zero) and invisible.
 
 Force model: grasp onset as a Hertz-like ramp F ~ t^1.5 to a per-fry holding force, creep and arm
 vibration while transporting, a lift transient on the first move, a ramped release; noise from the
-data stage's sensor model (``tacmamba.data.sensor_model.apply_sensor``).
+data stage's sensor model (``tactile_data.sensor_model.apply_sensor``).
 
 Atomic success: a pick attempt (a grasp at the plate) counts if that fry is released into the box.
 ``atomic_success = fries delivered / max(3, attempts)``. Global success: ``done`` with exactly three
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tacmamba.data.sensor_model import SensorConfig, apply_sensor
+from tactile_data.sensor_model import SensorConfig, apply_sensor
 
 ACTIONS = ("goto_plate", "goto_box", "grasp", "release", "done")
 GOTO_PLATE, GOTO_BOX, GRASP, RELEASE, DONE = range(5)

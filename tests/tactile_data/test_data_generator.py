@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from tacmamba.data import (
+from tactile_data import (
     TASKS,
     GeneratorConfig,
     SensorConfig,
@@ -9,8 +9,8 @@ from tacmamba.data import (
     generate_batch,
     generate_episode,
 )
-from tacmamba.data.augmentation import AugmentConfig, augment, time_warp
-from tacmamba.data.click_model import PHASE_FREE
+from tactile_data.augmentation import AugmentConfig, augment, time_warp
+from tactile_data.click_model import PHASE_FREE
 
 
 @pytest.mark.parametrize("task", TASKS)

@@ -8,7 +8,7 @@ The policy acts every ``ticks_per_step`` force ticks (100 ms at 100 Hz) with one
 * Visual occlusion: while the fingertip is down on a button the camera sees an "occluded" flag,
   not the button or the depth.
 * State ambiguity: the click is only in the force (the real switch curves' snap-through, through
-  ``tacmamba.data.click_model.switch_force``); it happens at a depth that varies per trial (the
+  ``tactile_data.click_model.switch_force``); it happens at a depth that varies per trial (the
   hover gap above the button and the switch type are random), so the commanded depth does not
   reveal it either.
 * Perceptual aliasing: buttons look the same before and after being pressed, so "hovering above
@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tacmamba.data.click_model import switch_force
-from tacmamba.data.sensor_model import SensorConfig, apply_sensor
-from tacmamba.data.switch_curves import SwitchCurve, click_curves
+from tactile_data.click_model import switch_force
+from tactile_data.sensor_model import SensorConfig, apply_sensor
+from tactile_data.switch_curves import SwitchCurve, click_curves
 
 ACTIONS = ("goto_slot0", "goto_slot1", "goto_slot2", "press", "retract", "done")
 GOTO0, GOTO1, GOTO2, PRESS, RETRACT, DONE = range(6)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from tacmamba.data import TactileDataError
 from tacmamba.training import TrainConfig, evaluate, load_training, make_pool, resume_state, train
+from tactile_data import TactileDataError
 
 TINY = TrainConfig(window_ticks=600, short_window_ticks=600, n_train_episodes=6, n_short_episodes=6, short_steps=1,
                    stage1_steps=3, stage2_steps=3, batch_size=2,

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic_file import atomic_write_with
+from tacbase.atomic_output import atomic_write_with
+
 from .errors import TactileDataError
 
 NAN_POLICIES = ("reject", "mask")

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from stage2.bench import load_encoder, make_task, record_demos
 from vla_adapter.lerobot_export import Episode, ExportConfig, export_lerobot_v3, read_lerobot_v3
-from vla_adapter.stage2.bench import load_encoder, make_task, record_demos
 
 TASK_TEXT = {"button": "press the three buttons in the order blue, pink, purple",
              "fries": "put exactly three french fries into the box, then stop"}

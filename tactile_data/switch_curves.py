@@ -7,7 +7,7 @@ obtained through jsejcksn/force-curves-tidy. The curated subset ships with the p
 
 The tester exports are quasi-static (about 0.03 mm/s, ~10 samples/s), so the sample index is not a
 time base: we keep force as a function of displacement, F(d), and let
-:mod:`tacmamba.data.click_model` synthesise the time profile from a press trajectory d(t).
+:mod:`tactile_data.click_model` synthesise the time profile from a press trajectory d(t).
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from tacmamba.data import TASKS, GeneratorConfig, TactileDataError, generate_episode
-from tacmamba.data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING
-from tacmamba.phase_segmentation import (
+from tactile_data import TASKS, GeneratorConfig, TactileDataError, generate_episode
+from tactile_data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING
+from tactile_data.phase_segmentation import (
     SegmentationConfig,
     boundaries,
     boundary_f1,

@@ -18,7 +18,7 @@ from firmware_sim.errors import FirmwareSimError
 from firmware_sim.integer_kernel import IntegerKernel, flash_weight_bytes, ram_state_bytes
 from firmware_sim.integer_ops import div_round, isqrt, isqrt_digits, rshift_round
 from tacmamba import EncoderConfig, TacMambaEncoder
-from tacmamba.data import GeneratorConfig, generate_batch
+from tactile_data import GeneratorConfig, generate_batch
 
 TICKS = 5000
 needs_arm = pytest.mark.skipif(not have_arm_gcc() or not have_unicorn(),

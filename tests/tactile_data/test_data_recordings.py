@@ -4,8 +4,8 @@ import sys
 import numpy as np
 import pytest
 
-from tacmamba.data import Recording, TactileDataError, load_recording, resample, save_recording
-from tacmamba.data.recordings import from_arrays
+from tactile_data import Recording, TactileDataError, load_recording, resample, save_recording
+from tactile_data.recordings import from_arrays
 
 
 def _write(p, text):

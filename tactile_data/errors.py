@@ -6,6 +6,8 @@ traceback, so every message names the offending parameter / file / line / value.
 
 from __future__ import annotations
 
+from tacbase.errors import ToolkitError
 
-class TactileDataError(ValueError):
+
+class TactileDataError(ToolkitError, ValueError):
     """Bad tactile data or configuration; the message names file, line, parameter and value."""

@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from tacmamba.data.click_model import PHASE_LOADING, press_profile
-from tacmamba.data.switch_curves import (
+from tactile_data.click_model import PHASE_LOADING, press_profile
+from tactile_data.switch_curves import (
     bump_statistics,
     click_curves,
     load_switch_curves,
     load_switch_meta,
 )
-from tacmamba.data.task_generators import GeneratorConfig, generate_episode
+from tactile_data.task_generators import GeneratorConfig, generate_episode
 
 GF = 0.00980665
 
