@@ -1,4 +1,8 @@
-"""Write one build to a directory: per-part STL, assembly 3MF, patch contract, summary and preview."""
+"""Write one build to a directory: per-part STL, assembly 3MF, patch contract, summary and preview.
+
+:func:`write_build` fills a directory; the CLI calls it inside :func:`tacbase.atomic_output.staged_output_dir`, so
+``--out`` gets the whole set of files or none, with a manifest naming :data:`BUILD_COMMAND`.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,9 @@ import numpy as np
 
 from .assembly import DESIGNED_CONTACTS, PART_NAMES, Build
 from .export import write_3mf, write_json, write_stl
-from .surface_patches import PATCH_ROLES
+from .fem_contract import MESH_FILE, PATCH_ROLES, PATCHES_FILE, SUMMARY_FILE, SUMMARY_KEY, contract_block
+
+BUILD_COMMAND = "fingertip_cad build"  # the command name in the output directory's manifest
 
 FRAME_NOTE = {
     "units": "mm",
@@ -16,11 +22,13 @@ FRAME_NOTE = {
     "z": "sensor measuring axis, from the sensor into the contact body; fingerpad outward normal is +z",
     "y": "distal, along the gripper finger towards its free end (fingertip at max y)",
     "x": "lateral; side_panel_left at -x, side_panel_right at +x",
-    "triangle_order": "contact_body_patches.json indexes contact_body.stl triangles; load with process=False",
+    "triangle_order": f"{PATCHES_FILE} indexes {MESH_FILE} triangles; load with process=False",
 }
 
 
 def summary_dict(b: Build) -> dict:
+    """The ``summary.json`` of a build: parameters, per-part reports (mm, mm^3), checks, patches, the FEM
+    contract block (version), frame, measurements, hardware list and timings (s)."""
     parts = {}
     for name in PART_NAMES:
         r = b.reports[name]
@@ -43,6 +51,7 @@ def summary_dict(b: Build) -> dict:
         "checks": {k: bool(v) for k, v in b.checks.items()},
         "all_checks_pass": bool(all(b.checks.values())),
         "patches": {name: p.summary() for name, p in b.patches.items()},
+        SUMMARY_KEY: contract_block(),
         "frame": FRAME_NOTE,
         "measurements": {k: float(v) for k, v in b.measurements.items()},
         "designed_contacts": {f"{a}.{c}": why for (a, c), why in DESIGNED_CONTACTS.items()},
@@ -57,7 +66,7 @@ def summary_dict(b: Build) -> dict:
 
 
 def write_build(b: Build, out: Path, preview: bool = True) -> dict[str, Path]:
-    """Write every output file; returns name -> path. Files are replaced atomically."""
+    """Write every output file of `b` into `out`; returns name -> path. Each file is replaced atomically."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
@@ -66,7 +75,7 @@ def write_build(b: Build, out: Path, preview: bool = True) -> dict[str, Path]:
         write_stl(b.meshes[name], files[name])
     files["assembly"] = out / "assembly.3mf"
     write_3mf({n: b.meshes[n] for n in PART_NAMES}, files["assembly"])
-    files["patches"] = out / "contact_body_patches.json"
+    files["patches"] = out / PATCHES_FILE
     write_json({name: [int(i) for i in np.sort(p.triangles)] for name, p in b.patches.items()
                 if name in PATCH_ROLES}, files["patches"])
     if preview:
@@ -74,6 +83,6 @@ def write_build(b: Build, out: Path, preview: bool = True) -> dict[str, Path]:
 
         files["preview"] = out / "preview.png"
         render_preview(b, files["preview"])
-    files["summary"] = out / "summary.json"
+    files["summary"] = out / SUMMARY_FILE
     write_json(summary_dict(b), files["summary"])
     return files

@@ -1,4 +1,8 @@
-"""Load and save a :class:`FingertipDesign` as TOML or JSON (chosen by the file suffix)."""
+"""Read and write the design file: a :class:`FingertipDesign` as TOML or JSON (chosen by the file suffix).
+
+Reading checks syntax here and everything else (sections, keys, types, ranges, design rules) in
+:meth:`FingertipDesign.from_dict`, so a design file and a design built in Python are validated the same way.
+"""
 
 from __future__ import annotations
 
@@ -11,21 +15,31 @@ try:
 except ModuleNotFoundError:  # Python 3.10: the same parser, from PyPI
     import tomli as tomllib
 
-from .errors import CadError, ConfigFileError
-from .export import write_text
+from tacbase.atomic_output import atomic_write_text
+
+from .errors import ConfigFileError
 from .params import FingertipDesign
+
+# a design file is a few kB; refusing anything much larger keeps a wrong path (a mesh, a log) from being parsed
+MAX_DESIGN_FILE_BYTES = 1 << 20
 
 
 def load_design(path: str | Path) -> FingertipDesign:
-    """Read a design file; sections missing from the file keep their defaults.
+    """Read a design file (.toml or .json); sections missing from the file keep their defaults.
 
-    Raises ConfigFileError (unreadable file, syntax error with line, unknown keys) or ParameterError.
+    Raises ConfigFileError (unreadable, too large, not UTF-8, syntax error with line, unknown section or key)
+    or ParameterError (``file: section.field = value: expected ...``).
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        size = path.stat().st_size
+        if size > MAX_DESIGN_FILE_BYTES:
+            raise ConfigFileError(f"{path}: {size} bytes is not a design file (limit {MAX_DESIGN_FILE_BYTES} bytes)")
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigFileError(f"{path}: cannot read config: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigFileError(f"{path}: not a UTF-8 text file (byte {exc.start}); expected TOML or JSON") from None
     if path.suffix.lower() == ".json":
         try:
             data = json.loads(text)
@@ -38,14 +52,7 @@ def load_design(path: str | Path) -> FingertipDesign:
             raise ConfigFileError(f"{path}: invalid TOML: {exc}") from exc
     else:
         raise ConfigFileError(f"{path}: unknown config format {path.suffix!r}; use .toml or .json")
-    try:
-        return FingertipDesign.from_dict(data, origin=str(path))
-    except CadError as exc:
-        if str(path) in str(exc):
-            raise
-        raise type(exc)(f"{path}: {exc}") from None
-    except TypeError as exc:  # a wrong value type reaching a dataclass
-        raise ConfigFileError(f"{path}: {exc}") from exc
+    return FingertipDesign.from_dict(data, origin=str(path))
 
 
 def _toml_value(v: Any) -> str:
@@ -79,10 +86,11 @@ def design_to_toml(design: FingertipDesign) -> str:
 
 
 def save_design(design: FingertipDesign, path: str | Path) -> None:
+    """Write `design` atomically as TOML or JSON (by suffix); :func:`load_design` reads it back equal."""
     path = Path(path)
     if path.suffix.lower() == ".json":
-        write_text(json.dumps(design.to_dict(), indent=1) + "\n", path)
+        atomic_write_text(path, json.dumps(design.to_dict(), indent=1) + "\n")
     elif path.suffix.lower() == ".toml":
-        write_text(design_to_toml(design), path)
+        atomic_write_text(path, design_to_toml(design))
     else:
         raise ConfigFileError(f"{path}: unknown config format {path.suffix!r}; use .toml or .json")

@@ -1,37 +1,20 @@
-"""Atomic file writers: every output goes to a temp file in the target directory, then ``os.replace``,
-so an interrupted build never leaves a half-written STL/3MF/JSON behind."""
+"""File writers of a build (STL, 3MF, JSON, text), each written atomically through :mod:`tacbase.atomic_output`,
+so an interrupted build never leaves a half-written file behind."""
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
 import trimesh
 
-
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        # mkstemp creates 0600; give the file the mode a plain open() would have
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+from tacbase.atomic_output import atomic_write_bytes, json_text
 
 
 def write_stl(mesh: trimesh.Trimesh, path: Path) -> None:
-    """Binary STL in the mesh's triangle order (patch indices refer to that order)."""
-    _atomic_bytes(Path(path), trimesh.exchange.stl.export_stl(mesh))
+    """Binary STL (mm) in the mesh's triangle order (patch indices refer to that order)."""
+    atomic_write_bytes(Path(path), trimesh.exchange.stl.export_stl(mesh))
 
 
 def write_3mf(parts: Mapping[str, trimesh.Trimesh], path: Path) -> None:
@@ -39,12 +22,15 @@ def write_3mf(parts: Mapping[str, trimesh.Trimesh], path: Path) -> None:
     scene = trimesh.Scene()
     for name, mesh in parts.items():
         scene.add_geometry(mesh, geom_name=name, node_name=name)
-    _atomic_bytes(Path(path), trimesh.exchange.threemf.export_3MF(scene))
+    atomic_write_bytes(Path(path), trimesh.exchange.threemf.export_3MF(scene))
 
 
 def write_json(obj: object, path: Path) -> None:
-    _atomic_bytes(Path(path), (json.dumps(obj, indent=1) + "\n").encode())
+    """`obj` as JSON (one-space indent); NaN and infinities are refused, they are not JSON."""
+    json_text(obj)  # refuses NaN/inf with the key path named
+    atomic_write_bytes(Path(path), (json.dumps(obj, indent=1, allow_nan=False) + "\n").encode())
 
 
 def write_text(text: str, path: Path) -> None:
-    _atomic_bytes(Path(path), text.encode())
+    """UTF-8 text, atomically."""
+    atomic_write_bytes(Path(path), text.encode("utf-8"))

@@ -15,12 +15,14 @@ All lengths are millimetres, angles degrees, forces newtons.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from .errors import ParameterError
+from . import presets
+from .bought_parts import GripperJaw, SensorSpec
+from .errors import ConfigFileError, ParameterError
 from .fasteners import SCREWS, screw
+from .param_checks import check_choice, check_field_types, check_range, check_rule
 
 # Thinnest walls we allow. FDM/SLA printing of PLA/PETG/resin holds 0.8 mm (issue requirement);
 # cast silicone (Ecoflex / Dragon Skin class, poured into a printed mould) tears on demoulding
@@ -28,64 +30,6 @@ from .fasteners import SCREWS, screw
 PRINTED_MIN_WALL_MM = 0.8
 CAST_SILICONE_MIN_WALL_MM = 1.5
 PROCESSES = {"printed": PRINTED_MIN_WALL_MM, "cast_silicone": CAST_SILICONE_MIN_WALL_MM}
-
-
-def _check(obj: object, name: str, lo: float, hi: float, unit: str = "mm") -> None:
-    value = getattr(obj, name)
-    cls = type(obj).__name__
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(f"{cls}.{name}={value!r} is not a number; allowed {lo} <= {name} <= {hi} {unit}")
-    if not math.isfinite(value) or not (lo <= value <= hi):
-        raise ParameterError(f"{cls}.{name}={value!r} out of range; allowed {lo} <= {name} <= {hi} {unit}")
-
-
-def _rule(ok: bool, cls: str, name: str, value: float, why: str) -> None:
-    if not ok:
-        raise ParameterError(f"{cls}.{name}={value!r} violates a design rule: {why}")
-
-
-@dataclass(frozen=True)
-class SensorSpec:
-    """Single-axis button load cell: cylindrical body with a raised load button on top (mm, N)."""
-
-    name: str = "button10"
-    description: str = ""
-    body_diameter_mm: float = 10.0
-    body_height_mm: float = 4.0
-    button_diameter_mm: float = 4.0
-    button_height_mm: float = 0.8
-    cable_diameter_mm: float = 1.6
-    cable_axis_height_mm: float = 2.0  # cable axis above the sensor's bottom face
-    rated_force_n: float = 50.0
-    sources: dict[str, str] = field(default_factory=dict, compare=False, hash=False)
-
-    def __post_init__(self) -> None:
-        _check(self, "body_diameter_mm", 4.0, 40.0)
-        _check(self, "body_height_mm", 1.0, 20.0)
-        _check(self, "button_diameter_mm", 1.0, self.body_diameter_mm)
-        _check(self, "button_height_mm", 0.2, 5.0)
-        _check(self, "cable_diameter_mm", 0.5, 5.0)
-        _check(self, "cable_axis_height_mm", self.cable_diameter_mm / 2, self.body_height_mm)
-        _check(self, "rated_force_n", 0.1, 10000.0, "N")
-
-
-@dataclass(frozen=True)
-class GripperJaw:
-    """The parallel-gripper finger the clamps grip, modelled as a rectangular bar (mm)."""
-
-    name: str = "piper"
-    description: str = ""
-    jaw_width_mm: float = 16.0  # across the finger (x)
-    jaw_thickness_mm: float = 8.0  # along the closing direction (z)
-    jaw_length_mm: float = 30.0  # usable straight length (y)
-    stroke_mm: float = 70.0  # total opening range of the gripper, used only for reporting
-    sources: dict[str, str] = field(default_factory=dict, compare=False, hash=False)
-
-    def __post_init__(self) -> None:
-        _check(self, "jaw_width_mm", 4.0, 60.0)
-        _check(self, "jaw_thickness_mm", 2.0, 30.0)
-        _check(self, "jaw_length_mm", 8.0, 120.0)
-        _check(self, "stroke_mm", 1.0, 400.0)
 
 
 @dataclass(frozen=True)
@@ -112,30 +56,28 @@ class ContactBodyParams:
     mesh_edge_mm: float = 1.5  # refine the surface to about this edge length (FEM-friendly)
 
     def __post_init__(self) -> None:
-        if self.process not in PROCESSES:
-            raise ParameterError(
-                f"ContactBodyParams.process={self.process!r} unknown; allowed: {sorted(PROCESSES)}"
-            )
+        check_field_types(self)
+        check_choice(self, "process", PROCESSES)
         w = PROCESSES[self.process]
-        _check(self, "width_mm", 4.0, 60.0)
-        _check(self, "pad_thickness_mm", max(w, 1.0), 30.0)
-        _check(self, "column_height_mm", 1.0, 30.0)
+        check_range(self, "width_mm", 4.0, 60.0)
+        check_range(self, "pad_thickness_mm", max(w, 1.0), 30.0)
+        check_range(self, "column_height_mm", 1.0, 30.0)
         if self.sensor_face_diameter_mm != 0.0:
-            _check(self, "sensor_face_diameter_mm", max(w, 1.0), 30.0)
-        _check(self, "column_top_diameter_mm", max(w, 1.0, self.sensor_face_diameter_mm), self.width_mm - 2 * w)
-        _check(self, "distal_length_mm", self.column_top_diameter_mm / 2 + self.tip_radius_mm, 80.0)
-        _check(self, "root_length_mm", max(w, 1.0), 40.0)
-        _check(self, "proximal_length_mm", self.column_top_diameter_mm / 2 + self.root_length_mm + 0.5, 80.0)
-        _check(self, "tip_radius_mm", 0.5, self.pad_thickness_mm)
-        _check(self, "tip_segments", 2, 64, "facets")
-        _check(self, "column_segments", 8, 128, "facets")
-        _check(self, "fingertip_min_angle_deg", 0.0, 89.0, "deg")
-        _check(self, "mesh_edge_mm", 0.3, 10.0)
+            check_range(self, "sensor_face_diameter_mm", max(w, 1.0), 30.0)
+        check_range(self, "column_top_diameter_mm", max(w, 1.0, self.sensor_face_diameter_mm), self.width_mm - 2 * w)
+        check_range(self, "distal_length_mm", self.column_top_diameter_mm / 2 + self.tip_radius_mm, 80.0)
+        check_range(self, "root_length_mm", max(w, 1.0), 40.0)
+        check_range(self, "proximal_length_mm", self.column_top_diameter_mm / 2 + self.root_length_mm + 0.5, 80.0)
+        check_range(self, "tip_radius_mm", 0.5, self.pad_thickness_mm)
+        check_range(self, "tip_segments", 2, 64, "facets")
+        check_range(self, "column_segments", 8, 128, "facets")
+        check_range(self, "fingertip_min_angle_deg", 0.0, 89.0, "deg")
+        check_range(self, "mesh_edge_mm", 0.3, 10.0)
         flat_lo = -self.proximal_length_mm
         flat_hi = self.distal_length_mm - self.tip_radius_mm
-        _check(self, "fingerpad_length_mm", 1.0, flat_hi - flat_lo)
+        check_range(self, "fingerpad_length_mm", 1.0, flat_hi - flat_lo)
         half = self.fingerpad_length_mm / 2
-        _check(self, "fingerpad_center_mm", flat_lo + half, flat_hi - half)
+        check_range(self, "fingerpad_center_mm", flat_lo + half, flat_hi - half)
 
     @property
     def min_wall_mm(self) -> float:
@@ -158,17 +100,17 @@ class SeatParams:
     push_out_hole_diameter_mm: float = 2.0  # through the floor, to push the sensor out
 
     def __post_init__(self) -> None:
-        _check(self, "pocket_clearance_mm", 0.0, 1.0)
-        _check(self, "floor_thickness_mm", PRINTED_MIN_WALL_MM, 10.0)
-        _check(self, "wall_mm", PRINTED_MIN_WALL_MM, 10.0)
-        _check(self, "back_extension_mm", 3.0, 40.0)
-        _check(self, "cable_clearance_mm", 0.0, 2.0)
-        _check(self, "peg_diameter_mm", 1.0, 6.0)
-        _check(self, "peg_height_mm", 0.5, 5.0)
-        _check(self, "peg_clearance_mm", 0.0, 0.5)
-        _check(self, "push_out_hole_diameter_mm", 0.0, 6.0)
-        if self.seat_screw not in SCREWS:
-            raise ParameterError(f"SeatParams.seat_screw={self.seat_screw!r} unknown; allowed: {sorted(SCREWS)}")
+        check_field_types(self)
+        check_range(self, "pocket_clearance_mm", 0.0, 1.0)
+        check_range(self, "floor_thickness_mm", PRINTED_MIN_WALL_MM, 10.0)
+        check_range(self, "wall_mm", PRINTED_MIN_WALL_MM, 10.0)
+        check_range(self, "back_extension_mm", 3.0, 40.0)
+        check_range(self, "cable_clearance_mm", 0.0, 2.0)
+        check_range(self, "peg_diameter_mm", 1.0, 6.0)
+        check_range(self, "peg_height_mm", 0.5, 5.0)
+        check_range(self, "peg_clearance_mm", 0.0, 0.5)
+        check_range(self, "push_out_hole_diameter_mm", 0.0, 6.0)
+        check_choice(self, "seat_screw", SCREWS)
 
 
 @dataclass(frozen=True)
@@ -182,12 +124,12 @@ class PanelParams:
     panel_screw: str = "M2"
 
     def __post_init__(self) -> None:
-        _check(self, "clearance_gap_mm", 0.2, 2.0)
-        _check(self, "thickness_mm", PRINTED_MIN_WALL_MM, 10.0)
-        _check(self, "tip_exposure_mm", 0.0, 30.0)
-        _check(self, "pad_exposure_mm", 0.5, 20.0)
-        if self.panel_screw not in SCREWS:
-            raise ParameterError(f"PanelParams.panel_screw={self.panel_screw!r} unknown; allowed: {sorted(SCREWS)}")
+        check_field_types(self)
+        check_range(self, "clearance_gap_mm", 0.2, 2.0)
+        check_range(self, "thickness_mm", PRINTED_MIN_WALL_MM, 10.0)
+        check_range(self, "tip_exposure_mm", 0.0, 30.0)
+        check_range(self, "pad_exposure_mm", 0.5, 20.0)
+        check_choice(self, "panel_screw", SCREWS)
 
 
 @dataclass(frozen=True)
@@ -205,38 +147,37 @@ class ClampParams:
     nut_clearance_mm: float = 0.15  # added to the nut's across-flats size in the trap
 
     def __post_init__(self) -> None:
-        if self.bolt not in SCREWS:
-            raise ParameterError(f"ClampParams.bolt={self.bolt!r} unknown; allowed: {sorted(SCREWS)}")
-        _check(self, "plate_thickness_mm", 2.0, 15.0)
-        _check(self, "jaw_fit_clearance_mm", 0.0, 1.0)
-        _check(self, "clamp_gap_mm", 0.3, 5.0)
-        _check(self, "hole_wall_mm", PRINTED_MIN_WALL_MM, 10.0)
-        _check(self, "bolt_edge_margin_mm", screw(self.bolt).clearance_diameter_mm / 2 + PRINTED_MIN_WALL_MM, 20.0)
-        _check(self, "print_hole_allowance_mm", 0.0, 0.5)
-        _check(self, "nut_clearance_mm", 0.0, 0.5)
-
-
-def _default_preset(kind: str):
-    """The default sensor (button10) and jaw (AgileX PiPER) with their provenance notes."""
-    from . import presets  # presets builds on this module, so import it late
-
-    return presets.SENSORS["button10"] if kind == "sensor" else presets.GRIPPERS["piper"]
+        check_field_types(self)
+        check_choice(self, "bolt", SCREWS)
+        check_range(self, "plate_thickness_mm", 2.0, 15.0)
+        check_range(self, "jaw_fit_clearance_mm", 0.0, 1.0)
+        check_range(self, "clamp_gap_mm", 0.3, 5.0)
+        check_range(self, "hole_wall_mm", PRINTED_MIN_WALL_MM, 10.0)
+        check_range(self, "bolt_edge_margin_mm", screw(self.bolt).clearance_diameter_mm / 2 + PRINTED_MIN_WALL_MM, 20.0)
+        check_range(self, "print_hole_allowance_mm", 0.0, 0.5)
+        check_range(self, "nut_clearance_mm", 0.0, 0.5)
 
 
 @dataclass(frozen=True)
 class FingertipDesign:
     """Complete parameter set of one fingertip module; cross-part design rules are checked here."""
 
-    sensor: SensorSpec = field(default_factory=lambda: _default_preset("sensor"))
-    gripper: GripperJaw = field(default_factory=lambda: _default_preset("gripper"))
+    sensor: SensorSpec = field(default_factory=lambda: presets.SENSORS["button10"])
+    gripper: GripperJaw = field(default_factory=lambda: presets.GRIPPERS["piper"])
     body: ContactBodyParams = field(default_factory=ContactBodyParams)
     seat: SeatParams = field(default_factory=SeatParams)
     panels: PanelParams = field(default_factory=PanelParams)
     clamp: ClampParams = field(default_factory=ClampParams)
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            klass = SECTIONS[f.name][0]
+            if not isinstance(getattr(self, f.name), klass):
+                raise ParameterError(f"FingertipDesign.{f.name}={getattr(self, f.name)!r} is not a {klass.__name__}",
+                                     cls="FingertipDesign", field=f.name, value=getattr(self, f.name),
+                                     expected=f"a {klass.__name__}")
         b, s, c, g = self.body, self.sensor, self.clamp, self.gripper
-        _rule(
+        check_rule(
             b.sensor_face_diameter_mm <= s.button_diameter_mm,  # 0 (= button) always passes
             "ContactBodyParams",
             "sensor_face_diameter_mm",
@@ -244,7 +185,7 @@ class FingertipDesign:
             f"the column foot must sit on the sensor button (<= {s.button_diameter_mm} mm)",
         )
         pocket_r = s.body_diameter_mm / 2 + self.seat.pocket_clearance_mm
-        _rule(
+        check_rule(
             2 * pocket_r + 2 * self.seat.wall_mm <= b.width_mm + 2 * self.panels.clearance_gap_mm,
             "SensorSpec",
             "body_diameter_mm",
@@ -253,7 +194,7 @@ class FingertipDesign:
             f"(body width + 2 gaps = {b.width_mm + 2 * self.panels.clearance_gap_mm:.2f} mm)",
         )
         root_front = -b.proximal_length_mm + b.root_length_mm
-        _rule(
+        check_rule(
             root_front <= -pocket_r - 0.5,
             "ContactBodyParams",
             "proximal_length_mm",
@@ -263,14 +204,14 @@ class FingertipDesign:
         )
         bolt = screw(c.bolt)
         # The bolts pass beside the jaw: groove + wall + hole must leave a wall to the nut trap's flats.
-        _rule(
+        check_rule(
             bolt.nut_width_across_flats_mm + 2 * c.nut_clearance_mm < g.jaw_length_mm + 2 * c.bolt_edge_margin_mm,
             "ClampParams",
             "bolt",
             c.bolt,
             "nut trap does not fit the clamp length",
         )
-        _rule(
+        check_rule(
             c.plate_thickness_mm >= bolt.nut_height_mm + 0.2 + PRINTED_MIN_WALL_MM,
             "ClampParams",
             "plate_thickness_mm",
@@ -279,7 +220,7 @@ class FingertipDesign:
             f"{bolt.nut_height_mm + 0.2 + PRINTED_MIN_WALL_MM:.1f} mm of plate to leave a "
             f"{PRINTED_MIN_WALL_MM} mm wall",
         )
-        _rule(
+        check_rule(
             c.plate_thickness_mm >= bolt.head_height_mm + 0.2 + PRINTED_MIN_WALL_MM,
             "ClampParams",
             "plate_thickness_mm",
@@ -287,7 +228,7 @@ class FingertipDesign:
             f"a {c.bolt} head counterbore ({bolt.head_height_mm + 0.2:.1f} mm deep) needs >= "
             f"{bolt.head_height_mm + 0.2 + PRINTED_MIN_WALL_MM:.1f} mm of plate",
         )
-        _rule(
+        check_rule(
             c.clamp_gap_mm < g.jaw_thickness_mm,
             "ClampParams",
             "clamp_gap_mm",
@@ -295,7 +236,7 @@ class FingertipDesign:
             f"must be smaller than the jaw thickness ({g.jaw_thickness_mm} mm) so both plates touch the jaw",
         )
         seat_h = s.body_height_mm + self.seat.floor_thickness_mm
-        _rule(
+        check_rule(
             self.seat.peg_height_mm + PRINTED_MIN_WALL_MM <= c.plate_thickness_mm,
             "SeatParams",
             "peg_height_mm",
@@ -303,7 +244,7 @@ class FingertipDesign:
             f"peg holes in clamp_a must leave {PRINTED_MIN_WALL_MM} mm under them "
             f"(clamp plate {c.plate_thickness_mm} mm)",
         )
-        _rule(
+        check_rule(
             screw(self.panels.panel_screw).pilot_diameter_mm + 2 * PRINTED_MIN_WALL_MM <= seat_h,
             "PanelParams",
             "panel_screw",
@@ -312,7 +253,7 @@ class FingertipDesign:
             f" high (seat is {seat_h:.2f} mm)",
         )
 
-        _rule(
+        check_rule(
             self.sensor_face_diameter_mm <= b.column_top_diameter_mm and self.sensor_face_diameter_mm >= b.min_wall_mm,
             "SensorSpec",
             "button_diameter_mm",
@@ -332,51 +273,75 @@ class FingertipDesign:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], origin: str = "<dict>") -> FingertipDesign:
-        """Build from a nested dict (as written by :meth:`to_dict`); unknown keys are errors.
+        """Build from a nested dict (as written by :meth:`to_dict`): the one validation layer of a design file.
 
-        ``sensor`` and ``gripper`` may also be a preset name, or a table with a ``preset`` key whose
-        other keys override the preset's fields.
+        ``sensor`` and ``gripper`` may also be a preset name, or a table with a ``preset`` key whose other keys
+        override the preset's fields. Sections left out keep their defaults. Every problem -- an unknown
+        section or key, a section that is not a table, a value of the wrong type (a float where a count
+        belongs), a value out of range, a broken cross-part rule -- raises :class:`ConfigFileError` or
+        :class:`ParameterError` naming `origin`, ``section.field``, the value and what was expected.
         """
-        from . import presets
-        from .errors import ConfigFileError
-
         if not isinstance(data, dict):
             raise ConfigFileError(f"{origin}: top level must be a table/object, got {type(data).__name__}")
-        sections = {f.name: f.type for f in dataclasses.fields(cls)}
-        unknown = set(data) - set(sections)
+        unknown = set(data) - set(SECTIONS)
         if unknown:
-            raise ConfigFileError(f"{origin}: unknown section(s) {sorted(unknown)}; allowed: {sorted(sections)}")
-        kinds = {
-            "sensor": (SensorSpec, presets.SENSORS),
-            "gripper": (GripperJaw, presets.GRIPPERS),
-            "body": (ContactBodyParams, None),
-            "seat": (SeatParams, None),
-            "panels": (PanelParams, None),
-            "clamp": (ClampParams, None),
-        }
-        kwargs = {}
-        for key, value in data.items():
-            klass, table = kinds[key]
-            base: dict[str, Any] = {}
-            if isinstance(value, str):
-                value = {"preset": value}
-            if not isinstance(value, dict):
-                raise ConfigFileError(f"{origin}: section [{key}] must be a table, got {type(value).__name__}")
-            value = dict(value)
-            if "preset" in value:
-                if table is None:
-                    raise ConfigFileError(f"{origin}: section [{key}] takes no 'preset'")
-                name = value.pop("preset")
-                if name not in table:
-                    raise ConfigFileError(f"{origin}: [{key}] preset {name!r} unknown; allowed: {sorted(table)}")
-                base = dataclasses.asdict(table[name])
-            names = {f.name for f in dataclasses.fields(klass)}
-            bad = set(value) - names
-            if bad:
-                raise ConfigFileError(f"{origin}: unknown key(s) {sorted(bad)} in [{key}]; allowed: {sorted(names)}")
-            base.update(value)
-            kwargs[key] = klass(**base)
-        return cls(**kwargs)
+            raise ConfigFileError(f"{origin}: unknown section(s) {sorted(unknown)}; allowed: {sorted(SECTIONS)}")
+        kwargs = {key: _section_from_dict(key, value, origin) for key, value in data.items()}
+        try:
+            return cls(**kwargs)
+        except ParameterError as exc:
+            raise _located(exc, origin) from None
 
     def replace_gripper(self, jaw: GripperJaw) -> FingertipDesign:
         return dataclasses.replace(self, gripper=jaw)
+
+
+# section name in a design file -> (its dataclass, its preset table or None)
+SECTIONS: dict[str, tuple[type, dict | None]] = {
+    "sensor": (SensorSpec, presets.SENSORS),
+    "gripper": (GripperJaw, presets.GRIPPERS),
+    "body": (ContactBodyParams, None),
+    "seat": (SeatParams, None),
+    "panels": (PanelParams, None),
+    "clamp": (ClampParams, None),
+}
+_SECTION_OF_CLASS = {klass.__name__: key for key, (klass, _) in SECTIONS.items()}
+
+
+def _section_from_dict(key: str, value: Any, origin: str):
+    """One section of a design file -> its dataclass; errors name `origin` and ``key.field``."""
+    klass, table = SECTIONS[key]
+    base: dict[str, Any] = {}
+    if isinstance(value, str):
+        value = {"preset": value}
+    if not isinstance(value, dict):
+        raise ConfigFileError(f"{origin}: section [{key}] must be a table, got {type(value).__name__}")
+    value = dict(value)
+    if "preset" in value:
+        if table is None:
+            raise ConfigFileError(f"{origin}: section [{key}] takes no 'preset'")
+        name = value.pop("preset")
+        if not isinstance(name, str) or name not in table:
+            raise ConfigFileError(f"{origin}: {key}.preset = {name!r} unknown; allowed: {sorted(table)}")
+        base = dataclasses.asdict(table[name])
+    names = {f.name for f in dataclasses.fields(klass)}
+    bad = set(value) - names
+    if bad:
+        raise ConfigFileError(f"{origin}: unknown key(s) {sorted(bad)} in [{key}]; allowed: {sorted(names)}")
+    base.update(value)
+    try:
+        return klass(**base)
+    except ParameterError as exc:
+        raise _located(exc, origin) from None
+
+
+def _located(exc: ParameterError, origin: str) -> ParameterError:
+    """`exc` re-worded for a file: ``origin: section.field = value: reason``."""
+    section = _SECTION_OF_CLASS.get(exc.cls or "")
+    if section is None or exc.field is None:
+        return ParameterError(f"{origin}: {exc}", cls=exc.cls, field=exc.field, value=exc.value,
+                              expected=exc.expected)
+    head = f"{exc.cls}.{exc.field}={exc.value!r} "
+    reason = str(exc)[len(head):] if str(exc).startswith(head) else str(exc)
+    return ParameterError(f"{origin}: {section}.{exc.field} = {exc.value!r}: {reason}", cls=exc.cls,
+                          field=exc.field, value=exc.value, expected=exc.expected)

@@ -11,7 +11,8 @@ length, which is what the two clamp plates grip.
 
 from __future__ import annotations
 
-from .params import GripperJaw, SensorSpec
+from .bought_parts import GripperJaw, SensorSpec
+from .errors import ParameterError
 
 GRIPPERS: dict[str, GripperJaw] = {
     "piper": GripperJaw(
@@ -112,8 +113,7 @@ SENSORS: dict[str, SensorSpec] = {
 
 
 def gripper(name: str) -> GripperJaw:
-    from .errors import ParameterError
-
+    """The gripper-jaw preset `name` (see :data:`GRIPPERS`); ParameterError naming the allowed ones."""
     try:
         return GRIPPERS[name]
     except KeyError:
@@ -121,8 +121,7 @@ def gripper(name: str) -> GripperJaw:
 
 
 def sensor(name: str) -> SensorSpec:
-    from .errors import ParameterError
-
+    """The sensor preset `name` (see :data:`SENSORS`); ParameterError naming the allowed ones."""
     try:
         return SENSORS[name]
     except KeyError:

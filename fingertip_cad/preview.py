@@ -12,8 +12,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
+from tacbase.atomic_output import atomic_write_bytes  # noqa: E402
+
 from .assembly import Build  # noqa: E402
-from .export import _atomic_bytes  # noqa: E402
 from .mesh_checks import to_trimesh  # noqa: E402
 
 COLORS = {
@@ -193,4 +194,4 @@ def render_preview(b: Build, path: Path, dpi: int = 100) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
-    _atomic_bytes(Path(path), buf.getvalue())
+    atomic_write_bytes(Path(path), buf.getvalue())

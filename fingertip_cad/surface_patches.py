@@ -1,4 +1,4 @@
-"""Named surface patches of the contact body (the CAD -> FEM contract).
+"""Named surface patches of the contact body (their names and roles: :mod:`fingertip_cad.fem_contract`).
 
 A patch is the set of contact-body triangles whose build-time tag (``face_tags``) carries its name.
 Indices refer to the triangle order of ``contact_body.stl`` (the exported mesh is written in exactly
@@ -13,17 +13,7 @@ import numpy as np
 
 from .errors import BuildError
 from .face_tags import triangle_geometry
-
-# Patches written to contact_body_patches.json, with what the FEM should do with them.
-PATCH_ROLES: dict[str, str] = {
-    "fingertip": "load: distal tip facets (normal >= fingertip_min_angle_deg from +z) and front face",
-    "fingerpad": "load: flat palmar face over the column",
-    "sensor_face": "sensor contact: column foot resting on the load button at z=0, outward normal -z",
-    "clamp_support": "support: root underside resting on the sensor seat (held by the seat/clamp stack)",
-    "panel_left": "lateral limit: body side facing side_panel_left across the clearance gap (-x)",
-    "panel_right": "lateral limit: body side facing side_panel_right across the clearance gap (+x)",
-}
-REQUIRED = ("fingertip", "fingerpad", "sensor_face", "clamp_support", "panel_left", "panel_right")
+from .fem_contract import CAD_REQUIRED_PATCHES, PATCH_ROLES
 
 
 @dataclass(frozen=True)
@@ -48,7 +38,7 @@ class Patch:
 
 
 def extract_patches(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray) -> dict[str, Patch]:
-    """Patches for every name in ``PATCH_ROLES`` from per-triangle labels (F,) of mesh (V,3)/(F,3).
+    """Patches for every name in ``PATCH_ROLES`` from per-triangle labels (F,) str of mesh (V,3) mm / (F,3) int.
 
     Raises BuildError if a required patch came out empty (a boolean swallowed a tagged face).
     """
@@ -59,7 +49,7 @@ def extract_patches(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray)
     for name in PATCH_ROLES:
         idx = np.flatnonzero(labels == name)
         if idx.size == 0:
-            if name in REQUIRED:
+            if name in CAD_REQUIRED_PATCHES:
                 raise BuildError(f"patch {name!r} is empty after the booleans")
             continue
         w = area[idx]

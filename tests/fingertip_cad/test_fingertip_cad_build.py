@@ -11,7 +11,7 @@ import pytest
 import trimesh
 
 from fingertip_cad import PART_NAMES, build, presets
-from fingertip_cad.__main__ import main
+from fingertip_cad.cli import main
 from fingertip_cad.mesh_checks import measured_min_wall, to_trimesh
 from fingertip_cad.params import FingertipDesign, PanelParams
 from fingertip_cad.surface_patches import PATCH_ROLES

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from fingertip_cad import presets
-from fingertip_cad.__main__ import main
+from fingertip_cad.cli import main
 from fingertip_cad.config_io import load_design, save_design
 from fingertip_cad.errors import ConfigFileError, ParameterError
 from fingertip_cad.params import (
@@ -110,7 +110,7 @@ def test_config_errors_name_the_file(tmp_path):
         load_design(bad_key)
     bad_val = tmp_path / "v.toml"
     bad_val.write_text("[panels]\nclearance_gap_mm = 9.0\n")
-    with pytest.raises(ParameterError, match=r"v\.toml.*clearance_gap_mm=9\.0"):
+    with pytest.raises(ParameterError, match=r"v\.toml: panels\.clearance_gap_mm = 9\.0: out of range; allowed 0\.2"):
         load_design(bad_val)
     broken = tmp_path / "b.json"
     broken.write_text('{"panels": {\n "x": }')
@@ -120,15 +120,61 @@ def test_config_errors_name_the_file(tmp_path):
         load_design(tmp_path / "missing.toml")
 
 
-def test_cli_bad_input_exits_2_with_message(tmp_path, capsys):
+@pytest.mark.parametrize("text, match", [
+    ("[body]\ntip_segments = 2.5\n", r"body\.tip_segments = 2\.5: is not an integer"),
+    ("[body]\nwidth_mm = \"16\"\n", r"body\.width_mm = '16': is not a number"),
+    ("[body]\ntip_radius_mm = [1, 2]\n", r"body\.tip_radius_mm = \[1, 2\]: is not a number"),
+    ("[body]\nprocess = 3\n", r"body\.process = 3: is not a string"),
+    ("[body]\nwidth_mm = nan\n", r"body\.width_mm = nan: out of range"),
+    ("[body]\nwidth = 16.0\n", r"unknown key\(s\) \['width'\] in \[body\]"),
+    ("[bodyy]\nwidth_mm = 16.0\n", r"unknown section\(s\) \['bodyy'\]"),
+    ("body = 3\n", r"section \[body\] must be a table"),
+    ("[gripper]\npreset = [1]\n", r"gripper\.preset = \[1\] unknown"),
+    ("[sensor]\nsources = 1\n", r"sensor\.sources = 1: is not a table of strings"),
+    ("[body]\nsensor_face_diameter_mm = 5.0\n", r"body\.sensor_face_diameter_mm = 5\.0: violates a design rule"),
+])
+def test_design_file_errors_name_file_field_value_and_expected(tmp_path, text, match):
+    p = tmp_path / "d.toml"
+    p.write_text(text)
+    with pytest.raises((ConfigFileError, ParameterError), match=r"d\.toml: .*" + match):
+        load_design(p)
+
+
+def test_design_file_that_is_not_text_or_too_large(tmp_path):
+    p = tmp_path / "d.toml"
+    p.write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(ConfigFileError, match="not a UTF-8 text file"):
+        load_design(p)
+    p.write_bytes(b"#" * (2 << 20))
+    with pytest.raises(ConfigFileError, match="limit"):
+        load_design(p)
+
+
+def test_cli_bad_input_exits_3_with_one_line_and_writes_nothing(tmp_path, capsys):
     cfg = tmp_path / "bad.toml"
     cfg.write_text("[body]\nwidth_mm = -1\n")
-    assert main(["build", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert main(["build", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 3
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and "width_mm=-1" in err
+    assert err.startswith("error: ") and "body.width_mm = -1" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()  # nothing half-written
-    assert main(["build", "--gripper", "nope", "--out", str(tmp_path / "o")]) == 2
+    assert main(["build", "--gripper", "nope", "--out", str(tmp_path / "o")]) == 3
     assert "gripper preset 'nope'" in capsys.readouterr().err
+    assert main(["build", "--frobnicate", "--out", str(tmp_path / "o")]) == 2  # usage
+
+
+def test_cli_refuses_out_it_must_not_touch(tmp_path, capsys):
+    afile = tmp_path / "f.txt"
+    afile.write_text("keep me\n")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine\n")
+    for out, match in [(afile, "not a directory"), (mine, "no toolkit command wrote"),
+                       ("/proc/fingertip_cad_out", "cannot create")]:
+        assert main(["build", "--no-preview", "--quiet", "--out", str(out)]) == 3
+        assert match in capsys.readouterr().err
+    assert afile.read_text() == "keep me\n"
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.txt", "mine"]  # no staging left behind
 
 
 def test_cli_presets_lists_all(capsys):
