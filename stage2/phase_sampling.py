@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from stage2.errors import Stage2Error
+
 
 def step_weights(segment_ids: list[np.ndarray], scheme: str) -> np.ndarray:
     """Sampling probability of every step, concatenated over trajectories, summing to 1.
@@ -24,14 +26,14 @@ def step_weights(segment_ids: list[np.ndarray], scheme: str) -> np.ndarray:
     ``scheme``: "uniform" (p(t) = 1/T within a trajectory) or "phase_uniform" (Eq. 2).
     """
     if scheme not in ("uniform", "phase_uniform"):
-        raise ValueError(f"scheme must be 'uniform' or 'phase_uniform', got {scheme!r}")
+        raise Stage2Error(f"scheme must be 'uniform' or 'phase_uniform', got {scheme!r}")
     if not segment_ids:
-        raise ValueError("no trajectories")
+        raise Stage2Error("no trajectories")
     out = []
     for seg in segment_ids:
         seg = np.asarray(seg)
         if seg.ndim != 1 or seg.size == 0:
-            raise ValueError(f"each trajectory needs a non-empty 1-D segment id array, got shape {seg.shape}")
+            raise Stage2Error(f"each trajectory needs a non-empty 1-D segment id array, got shape {seg.shape}")
         if scheme == "uniform":
             w = np.full(seg.size, 1.0 / seg.size)
         else:

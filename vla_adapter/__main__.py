@@ -1,5 +1,3 @@
-import sys
-
-from vla_adapter.cli import main
-
+import sys  # noqa: I001 -- the three-line entry every package shares
+from .cli import main
 sys.exit(main())

@@ -1,77 +1,124 @@
-"""``python -m vla_adapter <command>``: ``demo`` (closed loop with latency print-out) and
-``stage2-bench`` (simulated Stage-2 tasks)."""
+"""The host adapter's commands: the closed-loop demo and the LeRobot export of simulated demonstrations.
+
+``python -m vla_adapter demo --out DIR`` (device -> pty -> host -> projector -> policy stand-in, with latencies) and
+``python -m vla_adapter lerobot-export --task button --episodes N --out DIR``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
-from vla_adapter.lerobot_export import LeRobotExportError
+from sim_tasks import MAX_DEMOS, TASKS
+from tacbase.cli_runner import add_quiet, bounded_float, bounded_int, run
+from tacbase.errors import EXIT_USAGE
+from vla_adapter.closed_loop_demo import MAX_POLICY_STEPS, DemoConfig
+from vla_adapter.errors import VlaAdapterError
+
+DEVICE_RATE_HZ = 100.0
 
 
 def _add_demo(sub) -> None:
+    d = DemoConfig()
     p = sub.add_parser("demo", help="device -> pty -> host -> projector -> policy stand-in, with latencies")
-    p.add_argument("--out", default="build/demo/host", help="directory for closed_loop.json")
-    p.add_argument("--ticks", type=int, default=5, help="1 Hz consumer ticks (default 5)")
-    p.add_argument("--period", type=float, default=1.0, help="consumer period [s] (default 1.0)")
-    p.add_argument("--width", type=int, default=2048, help="soft-prompt token width (default 2048)")
-    p.add_argument("--checkpoint", default=None, help="trained TacMamba checkpoint (default: random init)")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory for closed_loop.json")
+    length = p.add_mutually_exclusive_group()
+    length.add_argument("--policy-steps", type=bounded_int(1, MAX_POLICY_STEPS, "--policy-steps"), default=None,
+                        help=f"policy (consumer) steps, one per --period (default {d.n_policy_steps})")
+    length.add_argument("--ticks", type=bounded_int(1, MAX_POLICY_STEPS * 1000, "--ticks"), default=None,
+                        help="run length in 100 Hz device ticks, a multiple of the ticks per policy step "
+                             "(default 500 = 5 policy steps at 1 Hz)")
+    p.add_argument("--period", type=bounded_float(0.05, 10.0, "--period"), default=d.consumer_period_s,
+                   help=f"policy (consumer) period [s] (default {d.consumer_period_s:g})")
+    p.add_argument("--width", type=bounded_int(1, 1 << 15, "--width"), default=d.embed_width,
+                   help=f"soft-prompt token width (default {d.embed_width})")
+    p.add_argument("--checkpoint", default=None, help="trained TacMamba checkpoint (default: seeded random init)")
     p.add_argument("--wire", default=None,
                    help="replay a firmware_sim recording (DIR/states.tacwire) as the device (instead of the encoder)")
-    p.add_argument("--policy-compute-ms", type=float, default=100.0,
-                   help="work the policy stand-in does per call, like a VLA forward pass (default 100)")
-    p.add_argument("--replug-before-tick", type=int, default=3, help="simulate unplug/replug (-1: never)")
+    p.add_argument("--policy-compute-ms", type=bounded_float(0.0, 10_000.0, "--policy-compute-ms"),
+                   default=d.policy_compute_ms,
+                   help=f"work the policy stand-in does per call, like a VLA forward pass (default "
+                        f"{d.policy_compute_ms:g})")
+    p.add_argument("--replug-before-step", "--replug-before-tick", dest="replug_before_step",
+                   type=bounded_int(-1, MAX_POLICY_STEPS, "--replug-before-step"), default=d.replug_before_step,
+                   help=f"simulate unplug/replug before this policy step (-1: never; default {d.replug_before_step})")
+    add_quiet(p)
     p.set_defaults(func=_run_demo)
 
 
-def _run_demo(args) -> int:
-    from vla_adapter.closed_loop_demo import DemoConfig, run_demo
+def _policy_steps(args) -> int:
+    if args.ticks is None:
+        return args.policy_steps if args.policy_steps is not None else DemoConfig().n_policy_steps
+    per_step = int(round(args.period * DEVICE_RATE_HZ))
+    if args.ticks % per_step:
+        raise VlaAdapterError(f"--ticks {args.ticks}: expected a multiple of the {per_step} device ticks in one "
+                              f"policy step (--period {args.period:g} s at {DEVICE_RATE_HZ:g} Hz)")
+    return args.ticks // per_step
 
-    cfg = DemoConfig(n_ticks=args.ticks, consumer_period_s=args.period, embed_width=args.width,
-                     checkpoint=args.checkpoint, replug_before_tick=args.replug_before_tick,
-                     policy_compute_ms=args.policy_compute_ms, wire_file=args.wire)
-    run_demo(cfg, args.out)
+
+def _run_demo(args) -> int:
+    from vla_adapter.closed_loop_demo import run_demo
+
+    # the device stays unplugged for at most half a policy period, so the step after the replug sees it back
+    replug_off_s = min(DemoConfig().replug_off_s, 0.5 * args.period)
+    cfg = DemoConfig(n_policy_steps=_policy_steps(args), consumer_period_s=args.period, replug_off_s=replug_off_s,
+                     device_rate_hz=DEVICE_RATE_HZ, embed_width=args.width, checkpoint=args.checkpoint,
+                     replug_before_step=args.replug_before_step, policy_compute_ms=args.policy_compute_ms,
+                     wire_file=args.wire)
+    run_demo(cfg, args.out, verbose=not args.quiet)
     return 0
 
 
 def _add_lerobot(sub) -> None:
-    p = sub.add_parser("lerobot-export", help="Stage-2 expert demos -> LeRobot v3.0 dataset (read back with pyarrow)")
-    p.add_argument("--task", choices=("button", "fries"), default="button")
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--out", default="build/demo/lerobot_button")
-    p.add_argument("--checkpoint", default=None, help="trained TacMamba checkpoint (default: random init)")
-    p.add_argument("--overwrite", action="store_true")
+    p = sub.add_parser("lerobot-export", help="simulated expert demos -> LeRobot v3.0 dataset (read back with pyarrow)")
+    p.add_argument("--task", choices=TASKS, default="button")
+    p.add_argument("--episodes", type=bounded_int(1, MAX_DEMOS, "--episodes"), default=20,
+                   help="expert demonstrations to record (default 20)")
+    p.add_argument("--out", required=True, metavar="DIR", help="dataset directory (new, empty, or an earlier export)")
+    p.add_argument("--checkpoint", default=None, help="trained TacMamba checkpoint (default: seeded random init)")
+    p.add_argument("--seed", type=bounded_int(0, 2**31 - 1, "--seed"), default=0)
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace DIR if it holds an earlier lerobot-export dataset (never anything else)")
+    add_quiet(p)
     p.set_defaults(func=_run_lerobot)
 
 
 def _run_lerobot(args) -> int:
-    from stage2.demo_export import export_demos
+    from vla_adapter.demo_export import export_demos
 
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    s = export_demos(args.task, args.episodes, args.out, args.checkpoint, overwrite=args.overwrite)
+    s = export_demos(args.task, args.episodes, args.out, args.checkpoint, seed=args.seed, overwrite=args.overwrite)
     print(f"wrote LeRobot v3.0 dataset {s['root']}: {s['episodes']} episodes, {s['frames']} frames at {s['fps']} Hz; "
           f"read back with pyarrow OK; features {', '.join(s['features'])}")
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def _add_stage2_moved(sub) -> None:
+    # Stage 2 sits above the host adapter and has its own entry; the old spelling only says where it went.
+    # prefix_chars without "-" lets every old flag through as a plain word, so any old command line gets here.
+    p = sub.add_parser("stage2-bench", add_help=False, prefix_chars="+",
+                       help="moved: python -m stage2 bench ...")
+    p.add_argument("forwarded", nargs="*")
+    p.set_defaults(func=_stage2_moved)
+
+
+def _stage2_moved(args) -> int:
+    rest = list(args.forwarded)
+    if "--out" not in rest and not any(a.startswith("--out=") for a in rest):
+        rest += ["--out", "reports"]  # the directory the old command wrote into by default
+    print(f"error: stage2-bench moved to the Stage-2 package; run: python -m stage2 bench {shlex.join(rest)}",
+          file=sys.stderr)
+    return EXIT_USAGE
+
+
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m vla_adapter", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
     _add_demo(sub)
     _add_lerobot(sub)
-    try:
-        from stage2 import bench as stage2_bench
-    except ImportError:
-        stage2_bench = None
-    if stage2_bench is not None:
-        stage2_bench.add_parser(sub)
-    args = ap.parse_args(argv)
-    try:
-        return args.func(args)
-    except (ValueError, LeRobotExportError, RuntimeError, OSError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+    _add_stage2_moved(sub)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser, argv)

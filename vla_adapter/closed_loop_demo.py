@@ -2,25 +2,31 @@
 projector -> openpi-client websocket -> policy stand-in on 127.0.0.1, at ~1 Hz, printing the latency
 from force sample to available token.
 
-Until ``firmware_sim`` exists the device is ``device_standin.EncoderStepSource`` (float16 payload);
-the force trace is one sequential-button-pressing episode from ``tactile_data.task_generators``.
+The device is either ``device_standin.EncoderStepSource`` (the encoder stepped here on one
+sequential-button-pressing episode from ``tactile_data.task_generators``, float16 payload) or
+``device_standin.WireReplaySource`` (the frames a ``firmware_sim run`` recorded, replayed bit-exact).
+
+A measurement that does not exist on a policy step (no state yet, so no state age; no encoder stepped here,
+so no step time) is ``None`` (JSON null), never NaN.
 """
 
 from __future__ import annotations
 
-import json
-import os
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from tacbase.atomic_output import atomic_write_json, refuse_output_onto_inputs
 from tacwire.pty_device import PtyDevice
 from vla_adapter.device_standin import DeviceLoop, EncoderStepSource, WireReplaySource
+from vla_adapter.errors import VlaAdapterError
+from vla_adapter.frozen_encoder import load_frozen_encoder
 from vla_adapter.mailbox import MailboxConfig, StateMailbox
 from vla_adapter.openpi_adapter import TactileOpenpiClient
 from vla_adapter.policy_server_standin import PolicyServerStandIn, TactileEchoPolicy
@@ -28,91 +34,157 @@ from vla_adapter.projector import ProjectorConfig, TactileProjector
 from vla_adapter.serial_link import LinkConfig, SerialLink
 from vla_adapter.slow_consumer import ConsumerTick, fast_path_report, run_consumer, ticks_as_dicts
 
+MAX_POLICY_STEPS = 10_000  # a demo of ~3 h at 1 Hz; the consumer log and the link's timing log grow with it
+SUMMARY_NAME = "closed_loop.json"
+
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """n_ticks: consumer queries. consumer_period_s: ~1 Hz policy period [s]. device_rate_hz: encoder
-    tick rate [Hz]. embed_width: token width (2048 = Gemma-2B). replug_before_tick: unplug the device
-    0.1 s before this consumer tick for replug_off_s (-1 = never). policy_compute_ms: numpy work the
-    policy stand-in does per call, a stand-in for a VLA forward pass [ms]. wire_file: replay the frames a
-    ``firmware_sim run`` recorded (DIR/states.tacwire) instead of stepping the encoder here. checkpoint: trained
-    encoder file
-    (None = randomly initialised encoder, said so in the output). staleness_limit_s: mailbox limit."""
+    """n_policy_steps: policy (consumer) queries, one per consumer_period_s [s] (~1 Hz).
+    device_rate_hz: encoder tick rate [Hz]. embed_width: token width (2048 = Gemma-2B).
+    replug_before_step: unplug the device 0.1 s before this policy step for replug_off_s [s] (-1 = never).
+    policy_compute_ms: numpy work the policy stand-in does per call, a stand-in for a VLA forward pass [ms].
+    wire_file: replay the frames a ``firmware_sim run`` recorded (DIR/states.tacwire) instead of stepping the
+    encoder here. checkpoint: trained encoder file (None = seeded random encoder, said so in the output).
+    staleness_limit_s: mailbox limit [s]. settle_s: how long the 100 Hz stream runs before the first policy
+    step [s]."""
 
-    n_ticks: int = 5
+    n_policy_steps: int = 5
     consumer_period_s: float = 1.0
     device_rate_hz: float = 100.0
     embed_width: int = 2048
-    replug_before_tick: int = 3
+    replug_before_step: int = 3
     replug_off_s: float = 0.3
     checkpoint: str | None = None
     wire_file: str | None = None
     policy_compute_ms: float = 100.0
     staleness_limit_s: float = 0.05
+    settle_s: float = 0.3
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.n_ticks < 1:
-            raise ValueError(f"n_ticks must be >= 1, got {self.n_ticks}")
+        if not (isinstance(self.n_policy_steps, int) and 1 <= self.n_policy_steps <= MAX_POLICY_STEPS):
+            raise VlaAdapterError(f"n_policy_steps must be an integer in 1..{MAX_POLICY_STEPS}, "
+                                  f"got {self.n_policy_steps!r}")
         if not 0.05 <= self.consumer_period_s <= 10:
-            raise ValueError(f"consumer_period_s must be in [0.05, 10] s, got {self.consumer_period_s}")
+            raise VlaAdapterError(f"consumer_period_s must be in [0.05, 10] s, got {self.consumer_period_s}")
+        if not 1 <= self.device_rate_hz <= 10_000:
+            raise VlaAdapterError(f"device_rate_hz must be in [1, 10000] Hz, got {self.device_rate_hz}")
         if not 0 < self.replug_off_s < self.consumer_period_s:
-            raise ValueError(f"replug_off_s must be in (0, consumer_period_s), got {self.replug_off_s}")
+            raise VlaAdapterError(f"replug_off_s must be in (0, consumer_period_s), got {self.replug_off_s}")
+        if not 0 <= self.policy_compute_ms <= 10_000:
+            raise VlaAdapterError(f"policy_compute_ms must be in [0, 10000] ms, got {self.policy_compute_ms}")
+        if not 0 <= self.settle_s <= 10:
+            raise VlaAdapterError(f"settle_s must be in [0, 10] s, got {self.settle_s}")
+
+    @property
+    def ticks_per_policy_step(self) -> int:
+        """Device ticks in one consumer period (100 at 1 Hz over a 100 Hz device)."""
+        return int(round(self.consumer_period_s * self.device_rate_hz))
 
 
-def _encoder(cfg: DemoConfig):
-    if cfg.checkpoint:
-        from tacmamba.checkpoint import load_checkpoint
-
-        enc, _extra = load_checkpoint(cfg.checkpoint)
-        return enc, f"checkpoint {cfg.checkpoint}"
-    from tacmamba import EncoderConfig, TacMambaEncoder
-
-    torch.manual_seed(cfg.seed)
-    return TacMambaEncoder(EncoderConfig()), "randomly initialised (no --checkpoint given)"
+# The DROID-style request openpi's example clients send; the demo's policy stand-in only echoes it.
+def _droid_observation() -> dict:
+    return {
+        "observation/exterior_image_1_left": np.zeros((224, 224, 3), np.uint8),
+        "observation/joint_position": np.zeros(7, np.float32),
+        "observation/gripper_position": np.zeros(1, np.float32),
+        "prompt": "press the buttons: blue, pink, purple",
+    }
 
 
 def _button_force(seed: int, length_ticks: int) -> np.ndarray:
+    """(length_ticks,) float force [N] of one generated sequential-button-pressing episode."""
     from tactile_data.task_generators import GeneratorConfig, generate_episode
 
     ep = generate_episode(GeneratorConfig(task="button", length_ticks=length_ticks), np.random.default_rng(seed))
     return ep.force_N
 
 
-def run_demo(cfg: DemoConfig, out_dir: str | os.PathLike | None = None, verbose: bool = True) -> dict:
-    """Run the loop; returns the summary dict (also written to ``out_dir/closed_loop.json``)."""
-    say = print if verbose else (lambda *a, **k: None)
-    torch.set_num_threads(1)  # two cores shared with the device loop and the link thread
+def device_source(cfg: DemoConfig):
+    """(frame source, state length D, one-line description) for the device loop."""
     if cfg.wire_file:
         path = Path(cfg.wire_file)
         try:
             wire = path.read_bytes()
         except OSError as err:
-            raise ValueError(f"cannot read --wire file {path}: {err.strerror}") from err
+            raise VlaAdapterError(f"--wire {path}: cannot read it ({err.strerror})") from None
         source = WireReplaySource(wire, str(path))
-        feature_dim = source.feature_dim
         f0 = source.frames[0]
-        enc_desc = (f"firmware_sim recording {path}: {len(source.frames)} frames, {f0.dtype.name} payload"
-                    f"{f' frac_bits={f0.frac_bits}' if f0.dtype.name == 'INT16' else ''}, replayed bit-exact")
-    else:
-        encoder, enc_desc = _encoder(cfg)
-        feature_dim = encoder.feature_dim
-        n_force = max(500, int((cfg.n_ticks + 2) * cfg.consumer_period_s * cfg.device_rate_hz))
-        source = EncoderStepSource(encoder, _button_force(cfg.seed, n_force))
+        desc = (f"firmware_sim recording {path}: {len(source.frames)} frames, {f0.dtype.name} payload"
+                f"{f' frac_bits={f0.frac_bits}' if f0.dtype.name == 'INT16' else ''}, replayed bit-exact")
+        return source, source.feature_dim, desc
+    encoder, desc = load_frozen_encoder(cfg.checkpoint, cfg.seed)
+    n_force = max(500, (cfg.n_policy_steps + 2) * cfg.ticks_per_policy_step)
+    return EncoderStepSource(encoder, _button_force(cfg.seed, n_force)), encoder.feature_dim, desc
+
+
+def warm_projector(feature_dim: int, cfg: DemoConfig) -> TactileProjector:
+    """The seeded projector (D -> (1, embed_width)), run once before the link starts: the first projection in a
+    process costs ~70 ms (torch lazy init, partly under the GIL) and measurably stalled the reader thread."""
     torch.manual_seed(cfg.seed + 1)
     projector = TactileProjector(ProjectorConfig(state_dim=feature_dim, embed_width=cfg.embed_width,
                                                  hidden_dim=256)).eval()
-    # Warm-up before the link starts: the first projection in a process costs ~70 ms (torch lazy
-    # init, partly under the GIL) and measurably stalled the reader thread in a cold run.
     with torch.no_grad():
         projector(torch.zeros(1, feature_dim))
+    return projector
+
+
+def _ms_since(t_ms: float, ref_ms: float | None) -> float | None:
+    return None if ref_ms is None else t_ms - ref_ms
+
+
+def policy_step(client: TactileOpenpiClient, obs: dict) -> dict:
+    """One policy query: the ConsumerTick fields it measures, in ms (None where the read had no state)."""
+    t0 = time.perf_counter()
+    _act, tac = client.infer(obs)
+    total_ms = (time.perf_counter() - t0) * 1e3
+    r = tac.read
+    dev_ms = r.device_time_us * 1e-3 if (r.device_time_us is not None and r.state is not None) else None
+    return dict(
+        valid=r.valid, reason=r.reason, seq=int(r.seq) if r.seq is not None else -1,
+        state_age_ms=r.age_s * 1e3 if r.age_s is not None else None,
+        project_ms=tac.project_s * 1e3, infer_ms=total_ms - tac.project_s * 1e3,
+        sample_to_token_ms=_ms_since(tac.token_ready_time_s * 1e3, dev_ms) if r.valid else None,
+        sample_to_mailbox_ms=_ms_since(r.host_rx_time_s * 1e3, dev_ms) if dev_ms is not None else None,
+    )
+
+
+def _fmt(v: float | None, spec: str) -> str:
+    return "n/a".rjust(len(format(0.0, spec))) if v is None else format(v, spec)
+
+
+def _tick_line(t: ConsumerTick) -> str:
+    return (f"policy step {t.tick}: valid={t.valid!s:5} ({t.reason:5}) seq={t.seq:6d} "
+            f"sample->mailbox {_fmt(t.sample_to_mailbox_ms, '6.2f')} ms  "
+            f"state age {_fmt(t.state_age_ms, '6.2f')} ms  project {t.project_ms:5.2f} ms  "
+            f"=> sample->token {_fmt(t.sample_to_token_ms, '6.2f')} ms  (policy round trip {t.infer_ms:5.2f} ms)")
+
+
+def _wait_for_state(mailbox: StateMailbox, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if mailbox.read().valid:
+            return True
+        time.sleep(0.005)
+    return False
+
+
+@dataclass
+class _Run:
+    """What the closed loop leaves behind for the summary."""
+
+    ticks: list[ConsumerTick]
+    link: SerialLink
+    loop: DeviceLoop
+    device: PtyDevice
+
+
+def run_loop(cfg: DemoConfig, source, feature_dim: int, projector: TactileProjector,
+             say: Callable[[str], None]) -> _Run:
+    """Start device loop, link, policy server and client over a fresh pty; run the policy steps; stop all."""
     mailbox = StateMailbox(MailboxConfig(staleness_limit_s=cfg.staleness_limit_s))
-    obs = {
-        "observation/exterior_image_1_left": np.zeros((224, 224, 3), np.uint8),
-        "observation/joint_position": np.zeros(7, np.float32),
-        "observation/gripper_position": np.zeros(1, np.float32),
-        "prompt": "press the buttons: blue, pink, purple",
-    }
+    obs = _droid_observation()
     with tempfile.TemporaryDirectory(prefix="tacwire-demo-") as tmp:
         port_path = Path(tmp) / "ttyACM0"
         device = PtyDevice(link_path=port_path)
@@ -123,39 +195,23 @@ def run_demo(cfg: DemoConfig, out_dir: str | os.PathLike | None = None, verbose:
         try:
             link.start()
             if not link.wait_connected(3.0):
-                raise RuntimeError(f"host could not open {port_path}: {link.last_error}")
+                raise VlaAdapterError(f"host could not open {port_path}: {link.last_error}")
             loop.start()
             server.start()
             client = TactileOpenpiClient("127.0.0.1", server.port, mailbox, projector, feature_dim)
-            say(f"device: {cfg.device_rate_hz:g} Hz, {enc_desc}; feature_dim={feature_dim}")
             say(f"link:   {port_path} -> {device.slave_path} (pyserial), policy stand-in at {server.uri}")
-            time.sleep(0.3)  # let the 100 Hz stream fill the mailbox
-
-            def step() -> dict:
-                t0 = time.perf_counter()
-                act, tac = client.infer(obs)
-                total_ms = (time.perf_counter() - t0) * 1e3
-                r = tac.read
-                have = r.device_time_us is not None and r.state is not None
-                dev_ms = r.device_time_us * 1e-3 if have else float("nan")
-                return dict(
-                    valid=r.valid, reason=r.reason, seq=int(r.seq) if r.seq is not None else -1,
-                    state_age_ms=r.age_s * 1e3 if r.age_s is not None else float("nan"),
-                    project_ms=tac.project_s * 1e3, infer_ms=total_ms - tac.project_s * 1e3,
-                    sample_to_token_ms=tac.token_ready_time_s * 1e3 - dev_ms if r.valid else float("nan"),
-                    sample_to_mailbox_ms=r.host_rx_time_s * 1e3 - dev_ms if have else float("nan"),
-                )
+            if not _wait_for_state(mailbox, 3.0):
+                raise VlaAdapterError(f"no state frame reached the mailbox within 3 s: {link.counters()}")
+            time.sleep(cfg.settle_s)
 
             def on_tick(t: ConsumerTick) -> None:
-                say(f"tick {t.tick}: valid={t.valid!s:5} ({t.reason:5}) seq={t.seq:6d} "
-                    f"sample->mailbox {t.sample_to_mailbox_ms:6.2f} ms  state age {t.state_age_ms:6.2f} ms  "
-                    f"project {t.project_ms:5.2f} ms  => sample->token {t.sample_to_token_ms:6.2f} ms  "
-                    f"(policy round trip {t.infer_ms:5.2f} ms)")
-                if t.tick + 1 == cfg.replug_before_tick:
+                say(_tick_line(t))
+                if t.tick + 1 == cfg.replug_before_step:
                     delay = max(0.0, t.t_start_s + cfg.consumer_period_s - 0.1 - time.monotonic())
                     threading.Timer(delay, loop.request_replug, kwargs={"off_s": cfg.replug_off_s}).start()
 
-            ticks = run_consumer(step, cfg.consumer_period_s, cfg.n_ticks, on_tick)
+            ticks = run_consumer(lambda: policy_step(client, obs), cfg.consumer_period_s, cfg.n_policy_steps,
+                                 on_tick)
         finally:
             if client is not None:
                 client.close()
@@ -163,48 +219,70 @@ def run_demo(cfg: DemoConfig, out_dir: str | os.PathLike | None = None, verbose:
             loop.stop()
             link.stop()
             device.close()
-    valid = [t for t in ticks if t.valid]
-    step_ms = np.array(getattr(source, "step_s", [np.nan])) * 1e3
-    summary = {
-        "config": asdict(cfg),
+    return _Run(ticks, link, loop, device)
+
+
+def summarize(cfg: DemoConfig, run: _Run, source, feature_dim: int, enc_desc: str) -> dict:
+    """The closed_loop.json dict: config, per-policy-step log, latency statistics [ms], counters."""
+    valid = [t.sample_to_token_ms for t in run.ticks if t.valid and t.sample_to_token_ms is not None]
+    step_ms = np.array(getattr(source, "step_s", []), float) * 1e3
+    return {
+        # "n_ticks" and "replug_before_tick" are the keys earlier readers of this file know (policy steps)
+        "config": {**asdict(cfg), "n_ticks": cfg.n_policy_steps, "replug_before_tick": cfg.replug_before_step},
         "encoder": enc_desc,
         "feature_dim": feature_dim,
         "token_shape": [1, cfg.embed_width],
-        "consumer_ticks": ticks_as_dicts(ticks),
+        "consumer_ticks": ticks_as_dicts(run.ticks),
         "sample_to_token_ms": {
             "valid_ticks": len(valid),
-            "p50": float(np.median([t.sample_to_token_ms for t in valid])) if valid else None,
-            "max": float(max(t.sample_to_token_ms for t in valid)) if valid else None,
+            "p50": float(np.median(valid)) if valid else None,
+            "max": float(max(valid)) if valid else None,
         },
-        "link_sample_to_mailbox": link.latency_stats_ms(),
-        "fast_path": fast_path_report(list(link.timing), ticks, 1.0 / cfg.device_rate_hz),
-        "link_counters": link.counters(),
-        "device": {"frames_sent": loop.seq, "overruns": loop.overruns, "replugs": loop.replugs,
-                   "encoder_step_ms_p50": float(np.median(step_ms)), "encoder_step_ms_max": float(step_ms.max()),
-                   **asdict(device.counters)},
+        "link_sample_to_mailbox": run.link.latency_stats_ms(),
+        "fast_path": fast_path_report(list(run.link.timing), run.ticks, 1.0 / cfg.device_rate_hz),
+        "link_counters": run.link.counters(),
+        "device": {"frames_sent": run.loop.seq, "overruns": run.loop.overruns, "replugs": run.loop.replugs,
+                   # a replayed recording steps no encoder here: no step time to report
+                   "encoder_step_ms_p50": float(np.median(step_ms)) if step_ms.size else None,
+                   "encoder_step_ms_max": float(step_ms.max()) if step_ms.size else None,
+                   **asdict(run.device.counters)},
     }
+
+
+def print_summary(summary: dict, say: Callable[[str], None]) -> None:
     fp = summary["fast_path"]
     dev = summary["device"]
-    step_p50 = dev["encoder_step_ms_p50"]
+    lat = summary["link_sample_to_mailbox"]
     say(f"device: {dev['frames_sent']} frames since last boot, {dev['overruns']} overrun ticks"
-        + (f", encoder step p50 {step_p50:.2f} ms" if np.isfinite(step_p50) else ""))
+        + (f", encoder step p50 {dev['encoder_step_ms_p50']:.2f} ms" if dev["encoder_step_ms_p50"] is not None
+           else ""))
     say(f"link: {fp.get('frames')} frames at {fp.get('rx_rate_hz', 0):.1f} Hz; sample->mailbox p50 "
-        f"{summary['link_sample_to_mailbox'].get('sample_to_mailbox_ms_p50', float('nan')):.2f} ms, p99 "
-        f"{summary['link_sample_to_mailbox'].get('sample_to_mailbox_ms_p99', float('nan')):.2f} ms")
-    say(f"fast path: frame gap p50 {fp.get('gap_ms_p50', float('nan')):.1f} ms, max "
-        f"{fp.get('gap_ms_max', float('nan')):.1f} ms overall, max "
-        f"{fp.get('gap_ms_max_while_consumer_busy') or float('nan'):.1f} ms while the 1 Hz consumer was busy "
+        f"{_fmt(lat.get('sample_to_mailbox_ms_p50'), '.2f')} ms, "
+        f"p99 {_fmt(lat.get('sample_to_mailbox_ms_p99'), '.2f')} ms")
+    say(f"fast path: frame gap p50 {_fmt(fp.get('gap_ms_p50'), '.1f')} ms, max {_fmt(fp.get('gap_ms_max'), '.1f')} ms "
+        f"overall, max {_fmt(fp.get('gap_ms_max_while_consumer_busy'), '.1f')} ms while the 1 Hz consumer was busy "
         f"({fp.get('frames_received_while_consumer_busy')} frames received in "
         f"{fp.get('consumer_busy_ms_total', 0):.1f} ms busy); max mailbox publish "
-        f"{fp.get('publish_ms_max', float('nan')):.3f} ms; reconnect gaps {fp.get('reconnect_gaps_ms')} ms")
+        f"{_fmt(fp.get('publish_ms_max'), '.3f')} ms; reconnect gaps {fp.get('reconnect_gaps_ms')} ms")
     c = summary["link_counters"]
     say(f"counters: crc_errors={c['crc_errors']} seq_gaps={c['seq_gaps']} resyncs={c['resyncs']} "
         f"reconnects={c['reconnects']} generation_changes={c['generation_changes']}")
+
+
+def run_demo(cfg: DemoConfig, out_dir=None, verbose: bool = True) -> dict:
+    """Run the loop; returns the summary dict (also written to ``out_dir/closed_loop.json`` when given)."""
+    say = print if verbose else (lambda *a, **k: None)
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        tmp_path = out / ".closed_loop.json.tmp"
-        tmp_path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
-        os.replace(tmp_path, out / "closed_loop.json")
-        say(f"wrote {out / 'closed_loop.json'}")
+        refuse_output_onto_inputs([Path(out_dir) / SUMMARY_NAME], [cfg.wire_file, cfg.checkpoint])
+    torch.set_num_threads(1)  # two cores shared with the device loop and the link thread
+    source, feature_dim, enc_desc = device_source(cfg)
+    projector = warm_projector(feature_dim, cfg)
+    say(f"device: {cfg.device_rate_hz:g} Hz, {enc_desc}; feature_dim={feature_dim}")
+    run = run_loop(cfg, source, feature_dim, projector, say)
+    summary = summarize(cfg, run, source, feature_dim, enc_desc)
+    print_summary(summary, say)
+    if out_dir is not None:
+        path = Path(out_dir) / SUMMARY_NAME
+        atomic_write_json(path, summary)
+        say(f"wrote {path}")
     return summary

@@ -19,6 +19,7 @@ import torch
 
 from tacwire import StateFrame
 from tacwire.pty_device import PtyDevice
+from vla_adapter.errors import VlaAdapterError
 
 
 class FrameSource(Protocol):
@@ -31,7 +32,7 @@ class EncoderStepSource:
     def __init__(self, encoder: torch.nn.Module, force_N: np.ndarray, encoder_generation: int = 0) -> None:
         force = np.asarray(force_N, np.float32)
         if force.ndim != 1 or force.size == 0 or not np.isfinite(force).all():
-            raise ValueError(f"force_N must be a finite 1-D trace, got shape {force.shape}")
+            raise VlaAdapterError(f"force_N must be a finite 1-D trace, got shape {force.shape}")
         self.encoder = encoder.eval()
         self.force = force
         self.encoder_generation = encoder_generation
@@ -80,10 +81,10 @@ class WireReplaySource:
         dec = FrameDecoder(synced_at_start=True)
         self.frames = dec.feed(bytes(wire))
         if not self.frames:
-            raise ValueError(f"{name}: no valid tacwire frame in {len(wire)} bytes ({dec.counters.as_dict()})")
+            raise VlaAdapterError(f"{name}: no valid tacwire frame in {len(wire)} bytes ({dec.counters.as_dict()})")
         sizes = {f.payload.size for f in self.frames}
         if len(sizes) != 1:
-            raise ValueError(f"{name}: frames have different state sizes {sorted(sizes)}")
+            raise VlaAdapterError(f"{name}: frames have different state sizes {sorted(sizes)}")
         self.feature_dim = sizes.pop()
         self.decoder_counters = dec.counters.as_dict()
         self.generation_offset = 0
@@ -102,7 +103,7 @@ class DeviceLoop:
 
     def __init__(self, device: PtyDevice, source: FrameSource, rate_hz: float = 100.0) -> None:
         if not 0 < rate_hz <= 10_000:
-            raise ValueError(f"rate_hz must be in (0, 10000], got {rate_hz}")
+            raise VlaAdapterError(f"rate_hz must be in (0, 10000], got {rate_hz}")
         self.device = device
         self.source = source
         self.period_s = 1.0 / rate_hz

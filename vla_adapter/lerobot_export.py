@@ -15,23 +15,30 @@ plus LeRobot's default ``timestamp`` (float32, s), ``frame_index``, ``episode_in
 ``task_index`` (int64). A feature of shape [1] is a scalar column (LeRobot stores it as a plain
 ``Value``); shape [n] is a fixed-size list column of n elements. A new data file is started when the
 current one would exceed ``data_files_size_in_mb``, and a new chunk every ``chunks_size`` files.
-Writing goes to a temporary sibling directory renamed into place, so a crash leaves no half dataset.
+
+The dataset is staged in a sibling directory and moved into place whole (``tacbase.atomic_output``), with a
+manifest naming this exporter: a crash leaves no half dataset, and ``overwrite`` replaces only a dataset this
+exporter wrote, never a directory of anything else.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
-from tacbase.errors import ToolkitError
+from tacbase.atomic_output import atomic_write_json, staged_output_dir
+from tacbase.errors import require_module
+from vla_adapter.errors import LeRobotExportError
+
+pa = require_module("pyarrow", "pip install 'pyarrow>=14,<21'")
+pq = require_module("pyarrow.parquet", "pip install 'pyarrow>=14,<21'")
+
+EXPORT_COMMAND = "vla_adapter lerobot-export"  # the writer named in the dataset's manifest
 
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -47,10 +54,6 @@ _ARROW = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64(),
 _NUMPY = {"float32": np.float32, "float64": np.float64, "int64": np.int64, "bool": np.bool_}
 
 
-class LeRobotExportError(ToolkitError, ValueError):
-    """Inconsistent episodes or a dataset on disk that does not match its info.json."""
-
-
 @dataclass(frozen=True)
 class ExportConfig:
     """fps: frame rate of the rows [Hz]. robot_type: free text stored in info.json.
@@ -63,11 +66,11 @@ class ExportConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.fps, int) and 1 <= self.fps <= 10_000):
-            raise ValueError(f"fps must be an integer in 1..10000 Hz, got {self.fps!r}")
+            raise LeRobotExportError(f"fps must be an integer in 1..10000 Hz, got {self.fps!r}")
         if self.chunks_size < 1:
-            raise ValueError(f"chunks_size must be >= 1, got {self.chunks_size}")
+            raise LeRobotExportError(f"chunks_size must be >= 1, got {self.chunks_size}")
         if not self.data_files_size_in_mb > 0:
-            raise ValueError(f"data_files_size_in_mb must be > 0, got {self.data_files_size_in_mb}")
+            raise LeRobotExportError(f"data_files_size_in_mb must be > 0, got {self.data_files_size_in_mb}")
 
 
 @dataclass
@@ -161,138 +164,199 @@ def _tasks_table(tasks: list[str]) -> pa.Table:
 
 
 def export_lerobot_v3(root: str | os.PathLike, episodes: list[Episode], config: ExportConfig | None = None,
-                      overwrite: bool = False) -> Path:
-    """Write ``episodes`` as a LeRobot v3.0 dataset at ``root``; returns ``root``."""
+                      overwrite: bool = False, inputs: Iterable = ()) -> Path:
+    """Write `episodes` as a LeRobot v3.0 dataset at `root`; returns `root`.
+
+    `root` must be new, empty, or a dataset this exporter wrote (then `overwrite` is needed); it must not be or
+    contain one of `inputs` (files the caller read, e.g. the encoder checkpoint).
+    """
     cfg = config or ExportConfig()
     root = Path(root)
-    if root.exists() and not overwrite:
-        raise LeRobotExportError(f"{root} exists; replace it explicitly (overwrite=True, CLI --overwrite)")
     feats = _features_of(episodes)
-    all_feats = {**feats, **DEFAULT_FEATURES}
-    tasks = list(dict.fromkeys(ep.task for ep in episodes))
-    task_index = {t: i for i, t in enumerate(tasks)}
-    root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
-    try:
-        limit = cfg.data_files_size_in_mb * 1e6
-        chunk, file_i, pending, pending_bytes = 0, 0, [], 0
-        ep_rows, global_index = [], 0
-
-        def flush() -> None:
-            nonlocal chunk, file_i, pending, pending_bytes
-            if not pending:
-                return
-            path = tmp / DATA_PATH.format(chunk_index=chunk, file_index=file_i)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            pq.write_table(pa.concat_tables(pending), path)
-            pending, pending_bytes = [], 0
-            file_i += 1
-            if file_i >= cfg.chunks_size:
-                chunk, file_i = chunk + 1, 0
-
-        for ep_i, ep in enumerate(episodes):
-            n = len(next(iter(ep.frames.values())))
-            cols = {k: _column(ep.frames[k], feats[k]) for k in feats}
-            cols["timestamp"] = pa.array(np.arange(n, dtype=np.float32) / np.float32(cfg.fps), pa.float32())
-            cols["frame_index"] = pa.array(np.arange(n), pa.int64())
-            cols["episode_index"] = pa.array(np.full(n, ep_i), pa.int64())
-            cols["index"] = pa.array(np.arange(global_index, global_index + n), pa.int64())
-            cols["task_index"] = pa.array(np.full(n, task_index[ep.task]), pa.int64())
-            table = pa.table(cols)
-            if pending and pending_bytes + table.nbytes > limit:
-                flush()
-            row = {"episode_index": ep_i, "tasks": [ep.task], "length": n,
-                   "data/chunk_index": chunk, "data/file_index": file_i,
-                   "dataset_from_index": global_index, "dataset_to_index": global_index + n,
-                   "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
-            for k in feats:
-                for s, v in _stats(ep.frames[k]).items():
-                    row[f"stats/{k}/{s}"] = v
-            ep_rows.append(row)
-            pending.append(table)
-            pending_bytes += table.nbytes
-            global_index += n
-        flush()
-
-        ep_path = tmp / EPISODES_PATH.format(chunk_index=0, file_index=0)
-        ep_path.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(pa.Table.from_pylist(ep_rows), ep_path)
-        (tmp / "meta").mkdir(exist_ok=True)
-        pq.write_table(_tasks_table(tasks), tmp / "meta" / "tasks.parquet")
-        stats = {k: _stats(np.concatenate([np.asarray(ep.frames[k]) for ep in episodes])) for k in feats}
-        (tmp / "meta" / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
-        info = {
-            "codebase_version": CODEBASE_VERSION,
-            "robot_type": cfg.robot_type,
-            "total_episodes": len(episodes),
-            "total_frames": global_index,
-            "total_tasks": len(tasks),
-            "chunks_size": cfg.chunks_size,
-            "data_files_size_in_mb": cfg.data_files_size_in_mb,
-            "video_files_size_in_mb": 500,
-            "fps": cfg.fps,
-            "splits": {"train": f"0:{len(episodes)}"},
-            "data_path": DATA_PATH,
-            "video_path": None,
-            "features": all_feats,
-        }
-        (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=2) + "\n")
-        if root.exists():
-            shutil.rmtree(root)
-        os.replace(tmp, root)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with staged_output_dir(root, EXPORT_COMMAND, overwrite=overwrite, inputs=inputs,
+                           manifest_extra={"format": f"LeRobot {CODEBASE_VERSION}"}) as stage:
+        ep_rows, total_frames = _write_data_files(stage, episodes, feats, cfg)
+        _write_meta(stage, episodes, feats, ep_rows, total_frames, cfg)
     return root
+
+
+def _task_index(episodes: list[Episode]) -> dict[str, int]:
+    return {t: i for i, t in enumerate(dict.fromkeys(ep.task for ep in episodes))}
+
+
+def _frame_table(ep: Episode, ep_i: int, first_index: int, task_i: int, feats: dict, fps: int) -> pa.Table:
+    """The episode's frames plus LeRobot's default columns (timestamp [s] at `fps`, indices)."""
+    n = len(next(iter(ep.frames.values())))
+    cols = {k: _column(ep.frames[k], feats[k]) for k in feats}
+    cols["timestamp"] = pa.array(np.arange(n, dtype=np.float32) / np.float32(fps), pa.float32())
+    cols["frame_index"] = pa.array(np.arange(n), pa.int64())
+    cols["episode_index"] = pa.array(np.full(n, ep_i), pa.int64())
+    cols["index"] = pa.array(np.arange(first_index, first_index + n), pa.int64())
+    cols["task_index"] = pa.array(np.full(n, task_i), pa.int64())
+    return pa.table(cols)
+
+
+def _write_data_files(stage: Path, episodes: list[Episode], feats: dict, cfg: ExportConfig) -> tuple[list, int]:
+    """Frames of many episodes per data file, rolled over at the size limit; returns (episode rows, frames)."""
+    task_index = _task_index(episodes)
+    limit = cfg.data_files_size_in_mb * 1e6
+    chunk, file_i, pending, pending_bytes = 0, 0, [], 0
+    ep_rows, global_index = [], 0
+
+    def flush() -> None:
+        nonlocal chunk, file_i, pending, pending_bytes
+        if not pending:
+            return
+        path = stage / DATA_PATH.format(chunk_index=chunk, file_index=file_i)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(pa.concat_tables(pending), path)
+        pending, pending_bytes = [], 0
+        file_i += 1
+        if file_i >= cfg.chunks_size:
+            chunk, file_i = chunk + 1, 0
+
+    for ep_i, ep in enumerate(episodes):
+        table = _frame_table(ep, ep_i, global_index, task_index[ep.task], feats, cfg.fps)
+        n = len(table)
+        if pending and pending_bytes + table.nbytes > limit:
+            flush()
+        row = {"episode_index": ep_i, "tasks": [ep.task], "length": n,
+               "data/chunk_index": chunk, "data/file_index": file_i,
+               "dataset_from_index": global_index, "dataset_to_index": global_index + n,
+               "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
+        for k in feats:
+            for s, v in _stats(ep.frames[k]).items():
+                row[f"stats/{k}/{s}"] = v
+        ep_rows.append(row)
+        pending.append(table)
+        pending_bytes += table.nbytes
+        global_index += n
+    flush()
+    return ep_rows, global_index
+
+
+def _write_meta(stage: Path, episodes: list[Episode], feats: dict, ep_rows: list, total_frames: int,
+                cfg: ExportConfig) -> None:
+    """meta/episodes, meta/tasks.parquet, meta/stats.json and meta/info.json."""
+    ep_path = stage / EPISODES_PATH.format(chunk_index=0, file_index=0)
+    ep_path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.Table.from_pylist(ep_rows), ep_path)
+    tasks = list(_task_index(episodes))
+    pq.write_table(_tasks_table(tasks), stage / "meta" / "tasks.parquet")
+    stats = {k: _stats(np.concatenate([np.asarray(ep.frames[k]) for ep in episodes])) for k in feats}
+    atomic_write_json(stage / "meta" / "stats.json", stats)
+    info = {
+        "codebase_version": CODEBASE_VERSION,
+        "robot_type": cfg.robot_type,
+        "total_episodes": len(episodes),
+        "total_frames": total_frames,
+        "total_tasks": len(tasks),
+        "chunks_size": cfg.chunks_size,
+        "data_files_size_in_mb": cfg.data_files_size_in_mb,
+        "video_files_size_in_mb": 500,
+        "fps": cfg.fps,
+        "splits": {"train": f"0:{len(episodes)}"},
+        "data_path": DATA_PATH,
+        "video_path": None,
+        "features": {**feats, **DEFAULT_FEATURES},
+    }
+    atomic_write_json(stage / "meta" / "info.json", info)
 
 
 @dataclass
 class LoadedDataset:
+    """info: meta/info.json; frames: feature -> (N, *shape) over all episodes, in `index` order; episodes: the
+    rows of meta/episodes; tasks: task strings by task_index."""
+
     info: dict
-    frames: dict[str, np.ndarray]  # feature -> (N, *shape) over all episodes, in `index` order
+    frames: dict[str, np.ndarray]
     episodes: list[dict]
     tasks: list[str]
 
 
-def read_lerobot_v3(root: str | os.PathLike) -> LoadedDataset:
-    """Read a v3.0 dataset back with pyarrow and check it against its own metadata."""
-    root = Path(root)
-    info_path = root / "meta" / "info.json"
-    if not info_path.is_file():
-        raise LeRobotExportError(f"{info_path} not found")
-    info = json.loads(info_path.read_text())
+def _read_info(root: Path) -> dict:
+    path = root / "meta" / "info.json"
+    try:
+        info = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise LeRobotExportError(f"{path} not found: not a LeRobot dataset") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise LeRobotExportError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(info, dict):
+        raise LeRobotExportError(f"{path}: expected a JSON object, got {type(info).__name__}")
     if info.get("codebase_version") != CODEBASE_VERSION:
-        raise LeRobotExportError(f"{info_path}: codebase_version {info.get('codebase_version')!r}, "
+        raise LeRobotExportError(f"{path}: codebase_version {info.get('codebase_version')!r}, "
                                  f"expected {CODEBASE_VERSION!r}")
+    for key, typ in (("features", dict), ("total_frames", int), ("total_episodes", int)):
+        if not isinstance(info.get(key), typ):
+            raise LeRobotExportError(f"{path}: field {key!r} is {info.get(key)!r}, expected a {typ.__name__}")
+    for k, spec in info["features"].items():
+        ok = (isinstance(spec, dict) and spec.get("dtype") in _NUMPY and isinstance(spec.get("shape"), list)
+              and len(spec["shape"]) == 1 and isinstance(spec["shape"][0], int) and spec["shape"][0] >= 1)
+        if not ok:
+            raise LeRobotExportError(f"{path}: features.{k} is {spec!r}, expected "
+                                     f"{{dtype: one of {sorted(_NUMPY)}, shape: [n >= 1]}}")
+    return info
+
+
+def _read_parquet(path: Path) -> pa.Table:
+    try:
+        return pq.read_table(path)
+    except FileNotFoundError:
+        raise LeRobotExportError(f"{path} not found") from None
+    except pa.ArrowException as exc:
+        raise LeRobotExportError(f"{path}: not a readable parquet file ({exc})") from None
+
+
+def _feature_array(table: pa.Table, k: str, spec: dict) -> np.ndarray:
+    col = table.column(k).combine_chunks()
+    if spec["shape"] == [1]:
+        arr = col.to_numpy(zero_copy_only=False)
+    else:
+        if not pa.types.is_fixed_size_list(col.type) or col.type.list_size != spec["shape"][0]:
+            raise LeRobotExportError(f"column {k!r} has type {col.type}, info.json says shape {spec['shape']}")
+        arr = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), spec["shape"][0])
+    if str(arr.dtype) != spec["dtype"]:
+        raise LeRobotExportError(f"column {k!r} has dtype {arr.dtype}, info.json says {spec['dtype']}")
+    return arr
+
+
+def read_lerobot_v3(root: str | os.PathLike) -> LoadedDataset:
+    """Read a v3.0 dataset back with pyarrow and check it against its own metadata (named errors throughout)."""
+    root = Path(root)
+    info = _read_info(root)
     feats = info["features"]
     files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
     if not files:
         raise LeRobotExportError(f"no data/chunk-*/file-*.parquet under {root}")
-    table = pa.concat_tables([pq.read_table(f) for f in files])
+    try:
+        table = pa.concat_tables([_read_parquet(f) for f in files])
+    except pa.ArrowInvalid as exc:
+        raise LeRobotExportError(f"{root}/data: the data files have different schemas ({exc})") from None
     missing = set(feats) - set(table.column_names)
     if missing:
-        raise LeRobotExportError(f"data files lack feature columns {sorted(missing)}")
-    frames = {}
-    for k, spec in feats.items():
-        col = table.column(k).combine_chunks()
-        if spec["shape"] == [1]:
-            arr = col.to_numpy(zero_copy_only=False)
-        else:
-            if not pa.types.is_fixed_size_list(col.type) or col.type.list_size != spec["shape"][0]:
-                raise LeRobotExportError(f"column {k!r} has type {col.type}, info.json says shape {spec['shape']}")
-            arr = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), spec["shape"][0])
-        if str(arr.dtype) != spec["dtype"]:
-            raise LeRobotExportError(f"column {k!r} has dtype {arr.dtype}, info.json says {spec['dtype']}")
-        frames[k] = arr
+        raise LeRobotExportError(f"{root}/data: the data files lack feature columns {sorted(missing)} "
+                                 "that meta/info.json declares")
+    frames = {k: _feature_array(table, k, spec) for k, spec in feats.items()}
+    if "index" not in frames or "episode_index" not in frames:
+        raise LeRobotExportError(f"{root}/meta/info.json: features lack LeRobot's default 'index' / "
+                                 "'episode_index' columns")
     if len(table) != info["total_frames"] or not np.array_equal(frames["index"], np.arange(len(table))):
-        raise LeRobotExportError(f"{len(table)} rows / index column inconsistent with total_frames "
+        raise LeRobotExportError(f"{root}: {len(table)} rows / index column inconsistent with total_frames "
                                  f"{info['total_frames']}")
-    episodes = pq.read_table(root / EPISODES_PATH.format(chunk_index=0, file_index=0)).to_pylist()
+    episodes = _read_parquet(root / EPISODES_PATH.format(chunk_index=0, file_index=0)).to_pylist()
     if len(episodes) != info["total_episodes"]:
-        raise LeRobotExportError(f"{len(episodes)} episode rows, info.json says {info['total_episodes']}")
+        raise LeRobotExportError(f"{root}: {len(episodes)} episode rows, info.json says {info['total_episodes']}")
     for ep in episodes:
-        sel = frames["episode_index"][ep["dataset_from_index"]:ep["dataset_to_index"]]
-        if len(sel) != ep["length"] or not np.all(sel == ep["episode_index"]):
-            raise LeRobotExportError(f"episode {ep['episode_index']}: row range does not match its frames")
-    tasks = pq.read_table(root / "meta" / "tasks.parquet").column("task").to_pylist()
-    return LoadedDataset(info, frames, episodes, tasks)
+        try:
+            lo, hi, length, idx = (ep["dataset_from_index"], ep["dataset_to_index"], ep["length"],
+                                   ep["episode_index"])
+        except KeyError as exc:
+            raise LeRobotExportError(f"{root}/meta/episodes: a row lacks the field {exc}") from None
+        sel = frames["episode_index"][lo:hi]
+        if len(sel) != length or not np.all(sel == idx):
+            raise LeRobotExportError(f"{root}: episode {idx}: row range {lo}:{hi} does not match its frames")
+    tasks_table = _read_parquet(root / "meta" / "tasks.parquet")
+    if "task" not in tasks_table.column_names:
+        raise LeRobotExportError(f"{root}/meta/tasks.parquet: no 'task' column")
+    return LoadedDataset(info, frames, episodes, tasks_table.column("task").to_pylist())

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tacwire import StateFrame
+from vla_adapter.errors import VlaAdapterError
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,7 @@ class MailboxConfig:
 
     def __post_init__(self) -> None:
         if not (self.staleness_limit_s > 0 and np.isfinite(self.staleness_limit_s)):
-            raise ValueError(
+            raise VlaAdapterError(
                 f"staleness_limit_s must be a finite value > 0 s, got {self.staleness_limit_s!r}"
             )
 

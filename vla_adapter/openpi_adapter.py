@@ -48,6 +48,7 @@ import numpy as np
 import torch
 from openpi_client import websocket_client_policy
 
+from vla_adapter.errors import VlaAdapterError
 from vla_adapter.mailbox import MailboxRead, StateMailbox
 from vla_adapter.projector import TactileProjector
 
@@ -79,7 +80,7 @@ def tactile_entries(
     if read.valid:
         state = np.asarray(read.state, np.float32)
         if state.shape != (state_dim,):
-            raise ValueError(f"tactile state has shape {state.shape}, projector expects ({state_dim},)")
+            raise VlaAdapterError(f"tactile state has shape {state.shape}, projector expects ({state_dim},)")
     else:
         state = np.zeros(state_dim, np.float32)
     entries = {
@@ -118,7 +119,7 @@ class TactileOpenpiClient:
         merged = dict(obs)
         clash = set(merged) & set(tac.entries)
         if clash:
-            raise ValueError(f"observation already has tactile keys {sorted(clash)}")
+            raise VlaAdapterError(f"observation already has tactile keys {sorted(clash)}")
         merged.update(tac.entries)
         return self.policy.infer(merged), tac
 

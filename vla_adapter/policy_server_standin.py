@@ -22,6 +22,7 @@ from openpi_client import base_policy, msgpack_numpy
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.server import ServerConnection, serve
 
+from vla_adapter.errors import VlaAdapterError
 from vla_adapter.openpi_adapter import TACTILE_MASK_KEY, TACTILE_SEQ_KEY, TACTILE_TOKEN_KEY
 
 LOOPBACK_HOSTS = ("127.0.0.1", "::1", "localhost")
@@ -36,9 +37,9 @@ class PolicyServerStandIn:
     def __init__(self, policy: base_policy.BasePolicy, host: str = "127.0.0.1", port: int = 0,
                  metadata: dict | None = None) -> None:
         if host not in LOOPBACK_HOSTS:
-            raise ValueError(f"host must be a loopback address {LOOPBACK_HOSTS}, got {host!r}")
+            raise VlaAdapterError(f"host must be a loopback address {LOOPBACK_HOSTS}, got {host!r}")
         if not 0 <= port <= 65535:
-            raise ValueError(f"port must be in 0..65535, got {port}")
+            raise VlaAdapterError(f"port must be in 0..65535, got {port}")
         self.policy = policy
         self.host = host
         self.metadata = metadata or {}
@@ -106,7 +107,7 @@ class TactileEchoPolicy(base_policy.BasePolicy):
         """compute_ms: spend about this long in numpy matmuls per call, a stand-in for the VLA's
         forward pass (numpy releases the GIL like a real model runtime does)."""
         if compute_ms < 0:
-            raise ValueError(f"compute_ms must be >= 0, got {compute_ms}")
+            raise VlaAdapterError(f"compute_ms must be >= 0, got {compute_ms}")
         self.action_horizon = action_horizon
         self.action_dim = action_dim
         self.compute_ms = compute_ms

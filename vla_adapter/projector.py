@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from vla_adapter.errors import VlaAdapterError
+
 
 @dataclass(frozen=True)
 class ProjectorConfig:
@@ -30,9 +32,9 @@ class ProjectorConfig:
         for name, lo, hi in (("state_dim", 1, 1 << 16), ("embed_width", 1, 1 << 15), ("n_tokens", 1, 64)):
             v = getattr(self, name)
             if not (isinstance(v, int) and lo <= v <= hi):
-                raise ValueError(f"{name} must be an integer in {lo}..{hi}, got {v!r}")
+                raise VlaAdapterError(f"{name} must be an integer in {lo}..{hi}, got {v!r}")
         if not (isinstance(self.hidden_dim, int) and 0 <= self.hidden_dim <= 1 << 15):
-            raise ValueError(
+            raise VlaAdapterError(
                 f"hidden_dim must be an integer in 0..32768 (0 = embed_width), got {self.hidden_dim!r}"
             )
 
@@ -54,7 +56,7 @@ class TactileProjector(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         cfg = self.config
         if h.ndim != 2 or h.shape[1] != cfg.state_dim:
-            raise ValueError(f"h must have shape (B, {cfg.state_dim}), got {tuple(h.shape)}")
+            raise VlaAdapterError(f"h must have shape (B, {cfg.state_dim}), got {tuple(h.shape)}")
         if valid is None:
             valid = torch.ones(h.shape[0], dtype=torch.bool, device=h.device)
         valid = valid.to(torch.bool) & torch.isfinite(h).all(dim=1)

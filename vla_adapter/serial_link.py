@@ -19,6 +19,7 @@ import numpy as np
 import serial
 
 from tacwire import FrameDecoder
+from vla_adapter.errors import VlaAdapterError
 from vla_adapter.mailbox import StateMailbox
 
 
@@ -37,15 +38,15 @@ class LinkConfig:
 
     def __post_init__(self) -> None:
         if not self.port:
-            raise ValueError("port must be a non-empty device path")
+            raise VlaAdapterError("port must be a non-empty device path")
         if self.baudrate <= 0:
-            raise ValueError(f"baudrate must be > 0 bit/s, got {self.baudrate}")
+            raise VlaAdapterError(f"baudrate must be > 0 bit/s, got {self.baudrate}")
         for name in ("read_timeout_s", "reconnect_interval_s"):
             v = getattr(self, name)
             if not (0 < v <= 5.0):
-                raise ValueError(f"{name} must be in (0, 5] s, got {v}")
+                raise VlaAdapterError(f"{name} must be in (0, 5] s, got {v}")
         if self.timing_log_len < 1:
-            raise ValueError(f"timing_log_len must be >= 1, got {self.timing_log_len}")
+            raise VlaAdapterError(f"timing_log_len must be >= 1, got {self.timing_log_len}")
 
 
 @dataclass(frozen=True)

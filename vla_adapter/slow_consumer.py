@@ -17,34 +17,37 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from vla_adapter.errors import VlaAdapterError
 from vla_adapter.serial_link import FrameTiming
 
 
 @dataclass(frozen=True)
 class ConsumerTick:
+    """One policy step of the consumer. Latencies in ms; None where the read had nothing to measure."""
+
     tick: int
-    t_start_s: float          # time.monotonic() when the tick began
-    t_end_s: float            # when the policy answered
+    t_start_s: float          # time.monotonic() when the step began [s]
+    t_end_s: float            # when the policy answered [s]
     valid: bool
     reason: str
     seq: int
-    state_age_ms: float       # age of the state at read time (host receive -> read)
-    project_ms: float         # h_t -> z_tac
-    infer_ms: float           # policy round trip (websocket + stand-in)
-    sample_to_token_ms: float  # device force sample -> z_tac computed (needs a shared clock)
-    sample_to_mailbox_ms: float  # device force sample -> state published in the mailbox
+    state_age_ms: float | None        # age of the state at read time (host receive -> read)
+    project_ms: float                 # h_t -> z_tac
+    infer_ms: float                   # policy round trip (websocket + stand-in)
+    sample_to_token_ms: float | None  # device force sample -> z_tac computed (needs a shared clock)
+    sample_to_mailbox_ms: float | None  # device force sample -> state published in the mailbox
 
 
 def run_consumer(step: Callable[[], dict], period_s: float, n_ticks: int,
                  on_tick: Callable[[ConsumerTick], None] | None = None) -> list[ConsumerTick]:
-    """Call ``step()`` every ``period_s`` for ``n_ticks`` ticks (fixed-rate schedule, no drift).
+    """Call ``step()`` every ``period_s`` [s] for ``n_ticks`` policy steps (fixed-rate schedule, no drift).
 
     ``step`` returns a dict with keys of ConsumerTick other than tick/t_start_s/t_end_s.
     """
     if not period_s > 0:
-        raise ValueError(f"period_s must be > 0 s, got {period_s}")
+        raise VlaAdapterError(f"period_s must be > 0 s, got {period_s}")
     if n_ticks < 1:
-        raise ValueError(f"n_ticks must be >= 1, got {n_ticks}")
+        raise VlaAdapterError(f"n_ticks (policy steps) must be >= 1, got {n_ticks}")
     log = []
     next_t = time.monotonic()
     for i in range(n_ticks):
@@ -60,7 +63,10 @@ def run_consumer(step: Callable[[], dict], period_s: float, n_ticks: int,
 
 
 def fast_path_report(frames: list[FrameTiming], ticks: list[ConsumerTick], tick_period_s: float = 0.01) -> dict:
-    """Frame-arrival gaps of the 100 Hz link inside and outside the consumer's busy windows [ms]."""
+    """Frame-arrival gaps of the 100 Hz link inside and outside the consumer's busy windows [ms].
+
+    `tick_period_s`: the device tick period [s] (0.01 at 100 Hz). With fewer than 3 frames only ``frames``.
+    """
     if len(frames) < 3:
         return {"frames": len(frames)}
     rx = np.array([f.host_rx_time_s for f in frames])
@@ -78,6 +84,8 @@ def fast_path_report(frames: list[FrameTiming], ticks: list[ConsumerTick], tick_
         busy_s += t.t_end_s - t.t_start_s
     reconnect_gaps = gaps[~same]
     gaps, busy = gaps[same], busy[same]
+    if gaps.size == 0:  # every gap spans a reconnect: nothing to say about the host holding the link up
+        return {"frames": int(rx.size), "reconnect_gaps_ms": [float(g) for g in reconnect_gaps]}
     publish_ms = np.array([f.publish_s * 1e3 for f in frames])
     out = {
         "frames": int(rx.size),
@@ -97,4 +105,5 @@ def fast_path_report(frames: list[FrameTiming], ticks: list[ConsumerTick], tick_
 
 
 def ticks_as_dicts(ticks: list[ConsumerTick]) -> list[dict]:
+    """The consumer log as JSON-ready dicts (None stays None: null, not NaN)."""
     return [asdict(t) for t in ticks]

@@ -1,127 +1,114 @@
-"""Stage 2: Eq. 2 sampling weights, task simulators (expert, failure modes, metrics), report contract."""
+"""The Stage-2 bench through its CLI: a tiny run pinned to its numbers, the report contract, and the earlier
+report checked before any training."""
 
 import json
+import re
 
-import numpy as np
 import pytest
 
-from stage2.button_task import DONE, GOTO0, PRESS, RETRACT, ButtonTask
-from stage2.fries_task import FriesTask
-from stage2.phase_sampling import StepSampler, step_weights
+from stage2 import bench
+from stage2.cli import main
+from stage2.errors import Stage2Error
+from stage2.report import load_earlier_report, merge_rows
+
+TINY = ["bench", "--task", "button", "--demos", "12", "--steps", "5,10", "--positions", "2", "--trials", "1",
+        "--width", "16", "--max-steps", "40", "--quiet"]
 
 
-def test_phase_uniform_weights_follow_eq2():
-    seg = [np.array([0] * 90 + [1] * 2 + [2] * 8), np.array([0] * 10 + [1] * 10)]
-    w = step_weights(seg, "phase_uniform")
-    # trajectory 0: K=3, p(t in P_k) = 1/(K |P_k|), times 1/2 for the trajectory draw
-    assert w[0] == pytest.approx(0.5 / (3 * 90)) and w[90] == pytest.approx(0.5 / (3 * 2))
-    per_phase = [w[:90].sum(), w[90:92].sum(), w[92:100].sum()]
-    assert per_phase == pytest.approx([0.5 / 3] * 3)
-    u = step_weights(seg, "uniform")
-    assert u[0] == pytest.approx(0.5 / 100) and u[100] == pytest.approx(0.5 / 20)
-    assert w.sum() == pytest.approx(1) and u.sum() == pytest.approx(1)
-    draws = StepSampler(seg, "phase_uniform", seed=0).sample(30_000)
-    frac_short = np.mean((draws >= 90) & (draws < 92))
-    assert frac_short == pytest.approx(1 / 6, abs=0.01)
-    with pytest.raises(ValueError, match="scheme"):
-        step_weights(seg, "balanced")
+def _strict_json(path):
+    def refuse(name):
+        raise AssertionError(f"{path}: {name} is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
 
 
-def _run(task, policy, n=20):
-    init = np.arange(n)
-    task.reset(init, init + 100)
-    while not task.done.all():
-        task.step(policy(task))
-    return task.metrics()
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("stage2")
+    assert main([*TINY, "--out", str(out)]) == 0
+    return out
 
 
-@pytest.mark.parametrize("task", [ButtonTask(), FriesTask()], ids=["button", "fries"])
-def test_expert_solves_task(task):
-    glob, atomic = _run(task, lambda t: t.expert_action())
-    assert glob.all()
-    if task.name == "button":
-        assert atomic == pytest.approx(1.0)
+def test_tiny_run_pinned_numbers(tiny_run):
+    """Regression pin: 12 expert demos (310 steps), a seeded random encoder, 5 and 10 behaviour-cloning steps."""
+    rep = _strict_json(tiny_run / "stage2.json")
+    run = rep["runs"]["button"]
+    assert run["demo_steps"] == 310
+    assert run["mean_phases_per_demo"] == pytest.approx(9.416666666666666, abs=1e-12)
+    assert run["expert_on_eval_episodes"] == {"global_success": 1.0, "atomic_success": 1.0}
+    loss = {(r["variant"], r["train_steps"]): r["train_loss_last100"] for r in rep["results"]}
+    assert loss == pytest.approx({
+        ("vision_only", 5): 1.72670572, ("vision_only", 10): 1.66870168,
+        ("tactile_uniform", 5): 1.72649043, ("tactile_uniform", 10): 1.66327639,
+        ("tactile_phase_uniform", 5): 1.73252735, ("tactile_phase_uniform", 10): 1.66384524}, rel=1e-5)
 
 
-def test_button_failure_modes_are_scored():
-    task = ButtonTask()
-
-    def overshoot(t):  # one extra descent after every click
-        a = t.expert_action()
-        a[(a == RETRACT) & (t.click_step == t.t - 1)] = PRESS
-        return a
-
-    glob, atomic = _run(task, overshoot)
-    assert glob.all() and np.all(atomic == 0)  # sequence done, but no press halted at the click
-
-    def stop_after_one(t):  # aliasing failure: cannot tell that blue was already pressed
-        a = t.expert_action()
-        a[t.count >= 1] = DONE
-        return a
-
-    glob, _ = _run(task, stop_after_one)
-    assert not glob.any()
-
-    def wrong_button(t):  # keeps pressing slot 0: a phantom press once slot 0 is not next
-        a = t.expert_action()
-        a[(a >= GOTO0) & (a <= GOTO0 + 2)] = GOTO0
-        a[(t.x == 0) & (t.z == 0)] = PRESS
-        return a
-
-    glob, _ = _run(task, wrong_button)
-    assert not glob.any() and task.failed.any()
-
-
-def test_button_click_only_in_force_not_in_vision():
-    task = ButtonTask()
-    init = np.arange(8)
-    vis0, _ = task.reset(init, init + 5)
-    seen = []
-    while not task.done.all():
-        a = task.expert_action()
-        f, vis, prop = task.step(a)
-        seen.append((task.clicked.copy(), vis[:, 10].round(), f.max(1)))
-    clicked = np.concatenate([s[0] for s in seen])
-    occluded = np.concatenate([s[1] for s in seen])
-    # at every step that ends in a click the camera shows only "occluded"
-    assert np.all(occluded[clicked] == 1)
-    assert max(s[2].max() for s in seen) > 0.5  # clicks press with > 0.5 N
-
-
-def test_fries_blind_counting():
-    task = FriesTask()
-
-    def never_stop(t):
-        a = t.expert_action()
-        a[a == 4] = 0  # instead of done: go back to the plate
-        return a
-
-    glob, _ = _run(task, never_stop)
-    assert not glob.any()
-
-
-def test_bench_smoke_writes_contract(tmp_path):
-    from stage2.bench import BenchConfig, run_bench
-
-    cfg = BenchConfig(task="button", n_demos=12, train_steps=(5, 10), n_positions=2, n_trials=1, width=16,
-                      max_steps=40)
-    run_bench(cfg, tmp_path)
-    rep = json.loads((tmp_path / "stage2.json").read_text())
+def test_report_contract(tiny_run):
+    rep = _strict_json(tiny_run / "stage2.json")
     assert rep["episodes"] == 2
-    assert {r["variant"] for r in rep["results"]} == {"vision_only", "tactile_uniform", "tactile_phase_uniform"}
+    assert {r["variant"] for r in rep["results"]} == set(bench.VARIANTS)
     for r in rep["results"]:
         assert r["task"] == "button" and r["train_steps"] in (5, 10)
         assert 0 <= r["global_success"] <= 1 and 0 <= r["atomic_success"] <= 1
-    assert (tmp_path / "stage2_success.png").stat().st_size > 1000
-    assert "| button |" in (tmp_path / "stage2.md").read_text()
+    assert rep["runs"]["button"]["command"].startswith("python -m stage2 bench --task button --steps 5,10")
+    assert (tiny_run / "stage2_success.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| button | tactile_uniform | 10 |" in (tiny_run / "stage2.md").read_text()
+    assert sorted(p.name for p in tiny_run.iterdir()) == ["stage2.json", "stage2.md", "stage2_success.png"]
 
 
-def test_demo_export_to_lerobot(tmp_path):
-    from stage2.demo_export import export_demos
-    from vla_adapter.lerobot_export import read_lerobot_v3
+def _no_training(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("training started before the earlier report was checked")
 
-    s = export_demos("button", 3, tmp_path / "ds")
-    back = read_lerobot_v3(tmp_path / "ds")
-    assert back.info["fps"] == 10 and back.info["total_episodes"] == 3 and s["frames"] == back.info["total_frames"]
-    assert back.info["features"]["observation.tactile_state"]["shape"] == [16]
-    assert not back.frames["observation.tactile_valid"][0]  # no force seen before the first decision
+    monkeypatch.setattr(bench, "record_expert_demos", refuse)
+
+
+@pytest.mark.parametrize("text, named", [
+    ("{not json", "not JSON"),
+    ("[1, 2]", "the top level"),
+    ('{"episodes": "2", "results": []}', "episodes"),
+    ('{"episodes": 2, "results": [{"task": "cloth", "variant": "vision_only", "train_steps": 5, '
+     '"global_success": 0, "atomic_success": 0}]}', r"results\[0\]\.task"),
+    ('{"episodes": 2, "results": [{"task": "button", "variant": "vision_only", "train_steps": 5, '
+     '"global_success": 1.5, "atomic_success": 0}]}', r"results\[0\]\.global_success"),
+    ('{"episodes": 50, "results": []}', "episodes is 50, this run evaluates 2"),
+])
+def test_malformed_earlier_report_is_a_named_error_before_training(tmp_path, monkeypatch, capsys, text, named):
+    _no_training(monkeypatch)
+    (tmp_path / "stage2.json").write_text(text)
+    assert main([*TINY, "--out", str(tmp_path)]) == 3
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "stage2.json" in err
+    assert re.search(named, err), err
+    assert (tmp_path / "stage2.json").read_text() == text  # the earlier report is left as it was
+
+
+def test_merge_replaces_only_the_tasks_rows(tmp_path):
+    row = {"variant": "vision_only", "train_steps": 5, "global_success": 0.5, "atomic_success": 0.5}
+    path = tmp_path / "stage2.json"
+    path.write_text(json.dumps({"episodes": 2, "results": [{**row, "task": "fries"}, {**row, "task": "button"}],
+                                "runs": {"fries": {"n": 1}, "button": {"n": 1}}}))
+    merged = merge_rows(load_earlier_report(path, 2), "button", [{**row, "task": "button", "global_success": 1.0}],
+                        {"n": 2})
+    assert [(r["task"], r["global_success"]) for r in merged["results"]] == [("button", 1.0), ("fries", 0.5)]
+    assert merged["runs"] == {"fries": {"n": 1}, "button": {"n": 2}}
+    assert load_earlier_report(path, 50, overwrite=True) == {"episodes": 50, "results": [], "runs": {}}
+    with pytest.raises(Stage2Error, match="--overwrite"):
+        load_earlier_report(path, 50)
+
+
+def test_usage_errors_exit_2(tmp_path, capsys):
+    assert main(["bench", "--task", "button"]) == 2                       # --out is required
+    assert main([*TINY, "--out", str(tmp_path), "--steps", "10,5"]) == 2  # not ascending
+    assert main([*TINY, "--out", str(tmp_path), "--demos", "5"]) == 2     # below 10
+    assert "--demos: 5 is outside [10," in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_python_m_stage2_help_smoke():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "stage2", "bench", "--help"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and "--out DIR" in r.stdout

@@ -1,6 +1,7 @@
 """Slow consumer vs the 100 Hz link over a real pty, and a short run of the closed-loop demo."""
 
 import json
+import time
 
 import numpy as np
 
@@ -13,6 +14,16 @@ from vla_adapter.policy_server_standin import PolicyServerStandIn, TactileEchoPo
 from vla_adapter.projector import ProjectorConfig, TactileProjector
 from vla_adapter.serial_link import LinkConfig, SerialLink
 from vla_adapter.slow_consumer import fast_path_report, run_consumer
+
+
+def _wait_valid(mailbox, timeout_s=5.0):
+    """Wait until the link has published a state (an event, not a guessed delay)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if mailbox.read().valid:
+            return True
+        time.sleep(0.005)
+    return False
 
 
 def test_link_keeps_running_while_consumer_is_busy(tmp_path):
@@ -37,9 +48,7 @@ def test_link_keeps_running_while_consumer_is_busy(tmp_path):
                             state_age_ms=0.0, project_ms=0.0, infer_ms=0.0, sample_to_token_ms=0.0,
                             sample_to_mailbox_ms=0.0)
 
-            import time
-
-            time.sleep(0.2)
+            assert _wait_valid(mb)
             ticks = run_consumer(step, period_s=0.25, n_ticks=4)
             client.close()
         finally:
@@ -58,8 +67,8 @@ def test_link_keeps_running_while_consumer_is_busy(tmp_path):
 
 
 def test_closed_loop_demo_runs_and_reports(tmp_path):
-    summary = run_demo(DemoConfig(n_ticks=4, consumer_period_s=0.4, replug_off_s=0.15, replug_before_tick=2,
-                                  policy_compute_ms=20, embed_width=512), tmp_path, verbose=False)
+    summary = run_demo(DemoConfig(n_policy_steps=4, consumer_period_s=0.4, replug_off_s=0.15, replug_before_step=2,
+                                  policy_compute_ms=20, embed_width=512, settle_s=0.1), tmp_path, verbose=False)
     data = json.loads((tmp_path / "closed_loop.json").read_text())
     assert data["token_shape"] == [1, 512]
     ticks = data["consumer_ticks"]

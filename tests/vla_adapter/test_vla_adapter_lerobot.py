@@ -6,6 +6,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from tacbase.atomic_output import OutputError
 from vla_adapter.lerobot_export import (
     Episode,
     ExportConfig,
@@ -75,8 +76,21 @@ def test_bad_input_is_refused_and_nothing_half_written(tmp_path):
     with pytest.raises(LeRobotExportError, match="lengths differ"):
         export_lerobot_v3(tmp_path / "ds", eps)
     export_lerobot_v3(tmp_path / "ds", _episodes(1))
-    with pytest.raises(LeRobotExportError, match="exists"):
+    with pytest.raises(OutputError, match="pass --overwrite"):
         export_lerobot_v3(tmp_path / "ds", _episodes(1))
+    root = export_lerobot_v3(tmp_path / "ds", _episodes(2), overwrite=True)
+    assert read_lerobot_v3(root).info["total_episodes"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # no staging or old copy left beside it
+
+
+def test_overwrite_never_replaces_a_directory_it_did_not_write(tmp_path):
+    other = tmp_path / "my_dataset"
+    other.mkdir()
+    (other / "precious.parquet").write_bytes(b"not ours")
+    with pytest.raises(OutputError, match="no toolkit command wrote"):
+        export_lerobot_v3(other, _episodes(1), overwrite=True)
+    assert [p.name for p in other.iterdir()] == ["precious.parquet"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["my_dataset"]
 
 
 def test_reader_detects_tampering(tmp_path):
@@ -85,4 +99,26 @@ def test_reader_detects_tampering(tmp_path):
     info["features"]["observation.tactile_state"]["shape"] = [16]
     (root / "meta/info.json").write_text(json.dumps(info))
     with pytest.raises(LeRobotExportError, match="observation.tactile_state"):
+        read_lerobot_v3(root)
+
+
+@pytest.mark.parametrize("damage, named", [
+    (lambda root: (root / "meta/info.json").write_text("{"), "not JSON"),
+    (lambda root: (root / "meta/info.json").unlink(), "not a LeRobot dataset"),
+    (lambda root: (root / "meta/tasks.parquet").write_bytes(b"PAR1 junk"), "tasks.parquet: not a readable parquet"),
+    (lambda root: (root / "data/chunk-000/file-000.parquet").write_bytes(b"junk"), "not a readable parquet"),
+])
+def test_reader_names_the_broken_file(tmp_path, damage, named):
+    root = export_lerobot_v3(tmp_path / "ds", _episodes(2))
+    damage(root)
+    with pytest.raises(LeRobotExportError, match=named):
+        read_lerobot_v3(root)
+
+
+def test_reader_names_a_missing_column(tmp_path):
+    root = export_lerobot_v3(tmp_path / "ds", _episodes(2))
+    path = root / "data/chunk-000/file-000.parquet"
+    table = pq.read_table(path)
+    pq.write_table(table.drop(["observation.tactile_valid"]), path)
+    with pytest.raises(LeRobotExportError, match=r"lack feature columns \['observation.tactile_valid'\]"):
         read_lerobot_v3(root)

@@ -51,8 +51,7 @@ def test_end_to_end_counters_and_reconnect(tmp_path):
         dev.unplug()
         assert _wait(lambda: link.counters()["disconnects"] == 1)
         assert mb.read().state is None and mb.generation > gen0
-        time.sleep(0.1)  # open attempts fail while the path is gone
-        assert link.counters()["open_failures"] >= 1
+        assert _wait(lambda: link.counters()["open_failures"] >= 1)  # open attempts fail while the path is gone
 
         dev.replug()
         assert _wait(lambda: link.counters()["reconnects"] == 1)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_tasks.errors import SimTaskError
 from tactile_data.click_model import switch_force
 from tactile_data.sensor_model import SensorConfig, apply_sensor
 from tactile_data.switch_curves import SwitchCurve, click_curves
@@ -54,12 +55,12 @@ class ButtonTaskConfig:
 
     def __post_init__(self) -> None:
         if not 2 <= self.ticks_per_step <= 100:
-            raise ValueError(f"ticks_per_step must be in 2..100, got {self.ticks_per_step}")
+            raise SimTaskError(f"ticks_per_step must be in 2..100, got {self.ticks_per_step}")
         if not 20 <= self.max_steps <= 1000:
-            raise ValueError(f"max_steps must be in 20..1000, got {self.max_steps}")
+            raise SimTaskError(f"max_steps must be in 20..1000, got {self.max_steps}")
         lo, hi = self.hover_gap_mm
         if not 0 <= lo <= hi <= 5:
-            raise ValueError(f"hover_gap_mm must satisfy 0 <= lo <= hi <= 5 mm, got {self.hover_gap_mm}")
+            raise SimTaskError(f"hover_gap_mm must satisfy 0 <= lo <= hi <= 5 mm, got {self.hover_gap_mm}")
 
 
 class ButtonTask:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_tasks.errors import SimTaskError
 from tactile_data.sensor_model import SensorConfig, apply_sensor
 
 ACTIONS = ("goto_plate", "goto_box", "grasp", "release", "done")
@@ -47,15 +48,20 @@ class FriesTaskConfig:
 
     def __post_init__(self) -> None:
         if not 2 <= self.ticks_per_step <= 100:
-            raise ValueError(f"ticks_per_step must be in 2..100, got {self.ticks_per_step}")
+            raise SimTaskError(f"ticks_per_step must be in 2..100, got {self.ticks_per_step}")
+        if not 20 <= self.max_steps <= 1000:
+            raise SimTaskError(f"max_steps must be in 20..1000, got {self.max_steps}")
         lo, hi = self.miss_prob
         if not 0 <= lo <= hi < 1:
-            raise ValueError(f"miss_prob must satisfy 0 <= lo <= hi < 1, got {self.miss_prob}")
+            raise SimTaskError(f"miss_prob must satisfy 0 <= lo <= hi < 1, got {self.miss_prob}")
         if not 0 <= self.drop_prob_per_step < 1:
-            raise ValueError(f"drop_prob_per_step must be in [0, 1), got {self.drop_prob_per_step}")
+            raise SimTaskError(f"drop_prob_per_step must be in [0, 1), got {self.drop_prob_per_step}")
 
 
 class FriesTask:
+    """B episodes in lock-step. ``reset(init_seeds, trial_seeds)`` then ``step(actions)`` until
+    ``done.all()``. Per step: measured force (B, ticks_per_step) [N], visual (B, 3), proprio (B, 1)."""
+
     name = "fries"
     actions = ACTIONS
     n_actions = len(ACTIONS)
@@ -66,6 +72,8 @@ class FriesTask:
         self.cfg = config or FriesTaskConfig()
 
     def reset(self, init_seeds: np.ndarray, trial_seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """init_seeds (B,) fix the initial arm position; trial_seeds (B,) the rest (miss probability, sensor
+        gain and noise). Returns the first observation: visual (B, 3) float32, proprio (B, 1) float32."""
         cfg = self.cfg
         B = len(init_seeds)
         self.B = B
@@ -99,12 +107,14 @@ class FriesTask:
         return self.observe()
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """Camera feature (B, 3) float32 with noise, proprio (B, 1) float32 (gripper closed = 1)."""
         vis = np.stack([self.pos, self.closed.astype(float), (self.pos >= 1.0).astype(float)], 1).astype(np.float32)
         vis += self.cfg.visual_noise * self.vis_rng.standard_normal(vis.shape).astype(np.float32)
         prop = self.closed.astype(np.float32)[:, None]
         return vis, prop
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Apply one action id (B,) per episode; returns (measured force (B, ticks_per_step) [N], visual, proprio)."""
         cfg = self.cfg
         n = cfg.ticks_per_step
         tk = np.arange(n) / 100.0   # seconds into the step
@@ -168,6 +178,7 @@ class FriesTask:
         return meas.astype(np.float32), vis, prop
 
     def expert_action(self) -> np.ndarray:
+        """Scripted expert with access to the true state (B,) int action ids (used to record demonstrations)."""
         out = np.full(self.B, DONE)
         for b in range(self.B):
             if self.holding[b]:
@@ -192,6 +203,7 @@ class FriesTask:
         }
 
     def metrics(self) -> tuple[np.ndarray, np.ndarray]:
+        """(global success (B,) bool, atomic success (B,) float in [0, 1])."""
         glob = self.success.copy()
         atomic = np.minimum(self.delivered, self.cfg.target_count) / np.maximum(self.cfg.target_count, self.attempts)
         return glob, atomic

@@ -1,0 +1,79 @@
+"""``python -m stage2 bench``: Stage 2 of the paper re-measured on the simulated button / fries tasks."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sim_tasks import MAX_DEMOS, TASKS
+from stage2.config import MAX_TRAIN_STEPS, BenchConfig
+from stage2.errors import Stage2Error
+from tacbase.cli_runner import add_quiet, bounded_int, run
+
+
+def _steps(text: str) -> tuple[int, ...]:
+    try:
+        steps = tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--steps: {text!r} is not a comma-separated list of integers") from None
+    if not steps or any(not 1 <= s <= MAX_TRAIN_STEPS for s in steps) or list(steps) != sorted(set(steps)):
+        raise argparse.ArgumentTypeError(f"--steps: {text!r}: expected strictly ascending integers in "
+                                         f"1..{MAX_TRAIN_STEPS}")
+    return steps
+
+
+def _add_bench(sub) -> None:
+    d = BenchConfig()
+    p = sub.add_parser("bench", help="train and evaluate the stand-in VLA (vision-only, tactile uniform, "
+                                     "tactile phase-uniform) on one simulated task",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--task", choices=TASKS, required=True)
+    p.add_argument("--steps", type=_steps, default=d.train_steps,
+                   help="comma-separated training steps to evaluate at (default 250,500,1000,2000,4000)")
+    p.add_argument("--demos", type=bounded_int(10, MAX_DEMOS, "--demos"), default=d.n_demos,
+                   help=f"expert demonstrations (default {d.n_demos})")
+    p.add_argument("--checkpoint", default=None, help="trained TacMamba checkpoint (default: seeded random init)")
+    p.add_argument("--seed", type=bounded_int(0, 2**31 - 1, "--seed"), default=d.seed)
+    p.add_argument("--positions", type=bounded_int(1, 1000, "--positions"), default=d.n_positions,
+                   help=f"evaluation initial positions (default {d.n_positions})")
+    p.add_argument("--trials", type=bounded_int(1, 100, "--trials"), default=d.n_trials,
+                   help=f"evaluation trials per position (default {d.n_trials})")
+    p.add_argument("--width", type=bounded_int(4, 2048, "--width"), default=d.width,
+                   help=f"stand-in VLA width, a multiple of 4 (default {d.width})")
+    p.add_argument("--max-steps", type=bounded_int(20, 1000, "--max-steps"), default=None,
+                   help="task time limit [policy steps] (default: the task's own)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="directory for stage2.json / stage2_success.png / stage2.md (the committed report: "
+                        "--out reports)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace DIR/stage2.json instead of merging into it (needed when it holds results on "
+                        "another number of evaluation episodes)")
+    add_quiet(p, no_progress_alias=True)
+    p.set_defaults(func=_run_bench)
+
+
+def _run_bench(args) -> int:
+    from stage2.bench import run_bench
+
+    cfg = BenchConfig(task=args.task, n_demos=args.demos, train_steps=args.steps, seed=args.seed,
+                      checkpoint=args.checkpoint, n_positions=args.positions, n_trials=args.trials,
+                      width=args.width, max_steps=args.max_steps)
+    report = run_bench(cfg, Path(args.out), overwrite=args.overwrite, quiet=args.quiet)
+    if not args.quiet:
+        for r in report["results"]:
+            if r["task"] == cfg.task:
+                print(f"{r['task']:6s} {r['variant']:22s} steps {r['train_steps']:6d}  "
+                      f"global {100 * r['global_success']:5.1f} %  atomic {100 * r['atomic_success']:5.1f} %")
+    print(f"wrote {Path(args.out) / 'stage2.json'}, stage2_success.png, stage2.md")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m stage2", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_bench(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    return run(build_parser, argv, error_types=(Stage2Error,))

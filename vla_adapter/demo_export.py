@@ -1,0 +1,56 @@
+"""Export simulated expert demonstrations as a LeRobot v3.0 dataset with the tactile state as a feature.
+
+One LeRobot frame per policy step (fps = sensor rate / ticks_per_step = 10 Hz):
+``observation.visual`` (camera feature), ``observation.state`` (proprioception),
+``observation.tactile_state`` (frozen encoder feature h_t at the decision tick),
+``observation.tactile_valid`` (False before the first force tick), ``observation.phase_segment``
+(Stage-1 segmentation index, what Phase-Uniform Sampling draws from) and ``action`` (expert action id).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sim_tasks import TASK_TEXT, make_task, record_expert_demos
+from vla_adapter.demo_features import DemoFeatures, embed_demos
+from vla_adapter.frozen_encoder import load_frozen_encoder
+from vla_adapter.lerobot_export import Episode, ExportConfig, export_lerobot_v3, read_lerobot_v3
+
+SENSOR_RATE_HZ = 100
+
+
+def demo_episodes(task_name: str, features: DemoFeatures) -> list[Episode]:
+    """One LeRobot episode per demonstration: the frames above, (steps_i, ...) arrays each."""
+    d = features.demos
+    episodes = []
+    for i in range(len(d.segments)):
+        sl = d.rows(i)
+        episodes.append(Episode(task=TASK_TEXT[task_name], frames={
+            "observation.visual": d.vis[sl],
+            "observation.state": d.prop[sl],
+            "observation.tactile_state": features.h[sl],
+            "observation.tactile_valid": features.h_valid[sl],
+            "observation.phase_segment": d.segments[i].astype(np.int64),
+            "action": d.action[sl],
+        }))
+    return episodes
+
+
+def export_demos(task_name: str, n_episodes: int, out: str | Path, checkpoint: str | None = None,
+                 seed: int = 0, overwrite: bool = False) -> dict:
+    """Record `n_episodes` expert demos, write them at `out` and read them back; returns a summary dict
+    (root, episodes, frames, fps [Hz], features, encoder)."""
+    task = make_task(task_name)
+    encoder, enc_desc = load_frozen_encoder(checkpoint, seed)
+    features = embed_demos(record_expert_demos(task, n_episodes, seed), encoder)
+    fps = int(round(SENSOR_RATE_HZ / task.cfg.ticks_per_step))
+    root = export_lerobot_v3(out, demo_episodes(task_name, features),
+                             ExportConfig(fps=fps, robot_type=f"sim_{task_name}"), overwrite=overwrite,
+                             inputs=[checkpoint] if checkpoint else ())
+    back = read_lerobot_v3(root)
+    if not np.array_equal(back.frames["observation.tactile_state"], features.h):
+        raise RuntimeError(f"{root}: observation.tactile_state read back differs from what was written")
+    return {"root": str(root), "episodes": n_episodes, "frames": int(back.info["total_frames"]), "fps": fps,
+            "features": sorted(back.info["features"]), "encoder": enc_desc}
