@@ -10,16 +10,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from tacbase.atomic_output import atomic_write_json  # noqa: E402
+from tacbase.progress import progress  # noqa: E402
 from tacwire.fuzz import CORRUPTIONS, run_case  # noqa: E402
 
 
@@ -28,6 +28,7 @@ def main() -> int:
     ap.add_argument("--cases", type=int, default=100_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("reports/wire_fuzz.json"))
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args()
     if args.cases <= 0:
         print(f"error: --cases must be > 0, got {args.cases}", file=sys.stderr)
@@ -36,7 +37,7 @@ def main() -> int:
     per_kind = {k: {"cases": 0, "frames_sent": 0, "frames_yielded": 0, "bad_frames_yielded": 0,
                     "exceptions": 0} for k in CORRUPTIONS}
     t0 = time.perf_counter()
-    for i in tqdm(range(args.cases), desc="wire fuzz", unit="case", mininterval=1.0):
+    for i in progress(range(args.cases), desc="wire fuzz", unit="case", quiet=args.quiet, mininterval=1.0):
         kind = CORRUPTIONS[i % len(CORRUPTIONS)]
         row = per_kind[kind]
         row["cases"] += 1
@@ -60,10 +61,7 @@ def main() -> int:
         "per_corruption": per_kind,
         "command": f"python benchmarks/wire_fuzz.py --cases {args.cases} --seed {args.seed}",
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    os.replace(tmp, args.out)
+    atomic_write_json(args.out, report)
     print(json.dumps({k: report[k] for k in ("cases", "wall_s", "passed")}))
     return 0 if failures == 0 else 1
 

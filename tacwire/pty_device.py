@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import errno
 import os
+import time
 import tty
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,8 @@ from tacwire.frame import StateFrame, encode_frame
 
 @dataclass
 class DeviceCounters:
+    """Counts since the device was made: frames handed to the pty, frames dropped, bytes the kernel took, replugs."""
+
     frames_written: int = 0   # frames fully or partly handed to the kernel
     frames_dropped: int = 0   # frames refused because the pending buffer was full or the device unplugged
     bytes_written: int = 0
@@ -138,3 +141,23 @@ class PtyDevice:
             raise
         self.counters.bytes_written += n
         del self._pending[:n]
+
+
+def split_frames(wire: bytes) -> list[bytes]:
+    """The frames of a recorded byte stream, each with its 0x00 delimiter (a trailing partial frame is dropped)."""
+    parts = bytes(wire).split(b"\x00")
+    return [p + b"\x00" for p in parts[:-1]]
+
+
+def stream_frames(dev: PtyDevice, wire: bytes, period_s: float | None = None) -> int:
+    """Write the frames of `wire` to `dev` one at a time, `period_s` seconds apart (the device's frame period;
+    None: back to back). Returns how many the device took (a full pending buffer drops frames, counted)."""
+    frames = split_frames(wire)
+    t0 = time.monotonic()
+    taken = 0
+    for i, f in enumerate(frames):
+        taken += dev.write_bytes(f)
+        if period_s is not None:
+            # pacing a real-time replay, as the firmware's timer does; not a wait for an event
+            time.sleep(max(0.0, t0 + (i + 1) * period_s - time.monotonic()))
+    return taken

@@ -153,3 +153,11 @@ def test_from_float_refuses_overflow_instead_of_clipping():
         StateFrame.from_float(0, 0, 0, np.array([np.inf]))
     f = StateFrame.from_float(0, 0, 0, np.array([1.5, -2.25]), dtype=PayloadDType.INT16, frac_bits=8)
     np.testing.assert_array_equal(f.values(), [1.5, -2.25])
+
+
+def test_pinned_wire_bytes_of_one_frame():
+    # Regression pin: the exact wire bytes of one int16 frame. Any change to the layout, the CRC or the COBS
+    # stuffing changes this string and breaks every deployed reader: that needs a new WIRE_VERSION, not a re-pin.
+    f = StateFrame(seq=7, device_time_us=70_000, encoder_generation=1,
+                   payload=np.array([256, -512, 0, 1000], np.int16), frac_bits=8)
+    assert encode_frame(f).hex() == "040101080207010104701101010101010201020401020102fe0107e80336fcdba300"

@@ -1,7 +1,5 @@
 """Frames through a real pseudo-terminal, read with pyserial like /dev/ttyACM0."""
 
-import time
-
 import numpy as np
 import serial
 
@@ -9,11 +7,14 @@ from tacwire import FrameDecoder, StateFrame
 from tacwire.pty_device import PtyDevice
 
 
-def _read_frames(port, dec, want, timeout_s=3.0):
+def _read_frames(port, dec, want, max_reads=200):
+    """Read until `want` frames arrived (each read waits for data up to the port timeout; the bound only ends a
+    broken run)."""
     got = []
-    deadline = time.monotonic() + timeout_s
-    while len(got) < want and time.monotonic() < deadline:
+    for _ in range(max_reads):
         got += dec.feed(port.read(4096))
+        if len(got) >= want:
+            break
     return got
 
 
@@ -60,10 +61,15 @@ def test_unplug_raises_on_host_and_replug_keeps_path(tmp_path):
 
 
 def test_writer_never_blocks_when_nobody_reads():
+    import threading
+
+    results = []
     with PtyDevice(max_pending_bytes=4096) as dev:
         f = StateFrame.from_float(0, 0, 0, np.ones(512))
-        t0 = time.perf_counter()
-        results = [dev.write_frame(f) for _ in range(2000)]
-        dt = time.perf_counter() - t0
-    assert not all(results) and dev.counters.frames_dropped > 0
-    assert dt < 2.0  # 2000 writes; a blocking write would hang here forever
+        # The writes run in a thread so that a blocking write shows up as a failed join, not a hung suite.
+        writer = threading.Thread(target=lambda: results.extend(dev.write_frame(f) for _ in range(2000)))
+        writer.start()
+        writer.join(timeout=60)
+        assert not writer.is_alive(), "PtyDevice.write_frame blocked on a pty nobody reads"
+        assert len(dev._pending) <= dev.max_pending_bytes
+    assert len(results) == 2000 and not all(results) and dev.counters.frames_dropped > 0
