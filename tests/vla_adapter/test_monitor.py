@@ -1,0 +1,328 @@
+"""The live monitor: ring buffers and counters in-process, the stand-in device vanishing and coming back, bad input
+through the CLI, and the page itself in headless Chromium (Debian's chromium driven by Playwright).
+
+``MONITOR_SCREENSHOT=reports/monitor.png`` makes the browser test save its screenshot there (off by default: a
+normal test run writes nothing into reports/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import shutil
+import threading
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tacbase.cli_runner import run
+from tacmamba.checkpoint import save_checkpoint
+from tacmamba.readout import Readout
+from tactile_data.recordings import from_arrays, load_recording, save_recording
+from tactile_data.task_generators import GeneratorConfig, generate_batch
+from tacwire import StateFrame, encode_frame
+from vla_adapter.monitor.cli_command import add_parser, build_monitor
+from vla_adapter.monitor.errors import MonitorError
+from vla_adapter.monitor.host_encoder import HostEncoder
+from vla_adapter.monitor.monitor_state import STATES, MonitorConfig, MonitorState
+from vla_adapter.monitor.server import MonitorServer
+from vla_adapter.monitor.stream_source import CaptureReplay, RecordingReplay, StandinSource
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+N_COUNT = 8
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m vla_adapter")
+    add_parser(ap.add_subparsers(dest="command", required=True))
+    return ap
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    return _parser().parse_args(["monitor", *argv])
+
+
+def _wait(cond, timeout_s: float = 10.0, what: str = "condition"):
+    """Poll `cond` until it holds (a condition wait with a deadline, not a timed guess)."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.01)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory) -> Path:
+    force, labels = generate_batch(GeneratorConfig(task="button", length_ticks=3000), 1, 3)
+    path = tmp_path_factory.mktemp("monitor") / "press.npz"
+    save_recording(path, from_arrays(force[0], {"label_count": labels["label_count"][0]}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tiny_encoder, tmp_path_factory) -> Path:
+    """The tiny encoder with an (untrained, seeded) readout, saved the way `tacmamba train` saves one."""
+    torch.manual_seed(5)
+    head = Readout(tiny_encoder.feature_dim, N_COUNT)
+    path = tmp_path_factory.mktemp("monitor_ck") / "encoder.ckpt"
+    save_checkpoint(path, tiny_encoder, extra={"kind": "tacmamba-stage1+readout", "train_config": {},
+                                               "n_count": N_COUNT}, modules={"readout": head})
+    return path
+
+
+def _offline_counts(checkpoint: Path, force: np.ndarray) -> np.ndarray:
+    """The readout's count per tick over the whole stream, from the encoder's full-sequence forward pass."""
+    host = HostEncoder.from_checkpoint(checkpoint)
+    with torch.no_grad():
+        lc, _ = host.readout(host.encoder(torch.as_tensor(force[None])))
+    return lc[0].argmax(-1).numpy()
+
+
+def _status(url: str) -> dict:
+    with urllib.request.urlopen(url + "api/status", timeout=5) as r:
+        assert r.headers["Content-Type"] == "application/json"
+        return json.loads(r.read())
+
+
+# -- in-process: state, sources, server, CLI -------------------------------------------------------------------
+
+def test_host_readout_matches_the_full_sequence_forward(recording, checkpoint, tmp_path):
+    state, source, _ = build_monitor(_args("--replay", str(recording), "--checkpoint", str(checkpoint),
+                                           "--out", str(tmp_path)))
+    for _ in range(250):
+        source.tick()
+    offline = _offline_counts(checkpoint, source.wire_force()[:250])
+    s = state.status()
+    assert s["seq"] == 249 and s["frames"] == 250 and s["has_readout"]
+    assert s["pred_count"] == int(offline[249])
+    np.testing.assert_array_equal(state.delta(0)["count"], offline)
+    # the record button writes exactly the force the host received
+    saved = state.save()
+    assert (saved["samples"], saved["missing"]) == (250, 0)
+    rec = load_recording(saved["path"])
+    np.testing.assert_allclose(rec.force_N, source.wire_force()[:250], atol=1e-6)
+
+
+def test_ring_buffers_stay_bounded_and_a_corrupt_frame_is_counted(recording, tiny_encoder, tmp_path):
+    host = HostEncoder(tiny_encoder, None, "tiny")
+    source = RecordingReplay(load_recording(recording))
+    state = MonitorState(MonitorConfig(window_s=2.0, record_s=10.0), source.kind, host, source.description,
+                         record_dir=tmp_path)
+    source.attach(state)
+    for _ in range(1500):
+        source.tick()
+    source.inject_corrupt_frame()
+    source.tick()
+    source.tick()
+    d = state.delta(0)
+    assert len(d["seq"]) == 200 and d["first"] == 1501 - 200 and d["next"] == 1501
+    assert state.delta(d["next"])["seq"] == []
+    s = state.status()
+    assert (s["crc_errors"], s["drops"], s["seq_gaps"], s["frames"], s["seq"]) == (1, 1, 1, 1501, 1501)
+    assert s["pred_count"] is None and s["phase_source"] == "segmentation"
+    saved = state.save()   # the last record_s of the stream, the lost frame a gap in the device's time
+    assert (saved["samples"], saved["missing"]) == (1000, 1)
+    t = np.load(saved["path"])["t_s"]
+    assert t.size == 1000 and np.count_nonzero(np.diff(t) > 0.015) == 1
+    with pytest.raises(MonitorError, match="--out DIR"):
+        MonitorState(MonitorConfig(), source.kind, host, "no --out").save()
+
+
+def test_capture_replay_shows_states_as_received(tmp_path, tiny_encoder):
+    frames = [StateFrame.from_float(k, 10_000 * k, 7, np.full(12, (k % 50) / 8.0), dtype="int16", frac_bits=8)
+              for k in range(60)]
+    cap = tmp_path / "states.tacwire"
+    cap.write_bytes(b"".join(encode_frame(f) for f in frames))
+    source = CaptureReplay(tmp_path)
+    state = MonitorState(MonitorConfig(), STATES, None, source.description)
+    source.attach(state)
+    for _ in range(75):   # loops back over the capture with fresh seq numbers: no gap
+        source.tick()
+    s = state.status()
+    assert (s["frames"], s["seq"], s["drops"], s["state_width"], s["stream"]) == (75, 74, 0, 12, STATES)
+    np.testing.assert_allclose(state.delta(74)["state"][0], frames[74 % 60].values(), atol=1e-4)
+    with pytest.raises(MonitorError, match="encoder states"):
+        MonitorState(MonitorConfig(), STATES, None, "x", record_dir=tmp_path).save()
+
+
+def test_standin_device_vanishes_and_the_monitor_recovers(tiny_encoder):
+    source = StandinSource(tiny_encoder)
+    state = MonitorState(MonitorConfig(), STATES, HostEncoder(tiny_encoder, None, "tiny"), source.description)
+    source.attach(state)
+    source.start()
+    try:
+        _wait(lambda: state.status()["frames"] > 5, what="the first frames")
+        assert state.status()["link_state"] == "receiving"
+        source.replug(off_s=0.3)
+        _wait(lambda: state.status()["reconnects"] == 1, what="the reconnect")
+        before = state.status()["frames"]
+        _wait(lambda: state.status()["frames"] > before + 5, what="frames after the reconnect")
+        s = state.status()
+        assert s["link_state"] == "receiving" and s["device"]["replugs"] == 1 and s["last_error"] is None
+    finally:
+        source.stop()
+
+
+def test_status_endpoint_and_http_errors(recording, tiny_encoder):
+    host = HostEncoder(tiny_encoder, None, "tiny")
+    source = RecordingReplay(load_recording(recording))
+    state = MonitorState(MonitorConfig(), source.kind, host, source.description)
+    source.attach(state)
+    for _ in range(20):
+        source.tick()
+    server = MonitorServer(state, port=0).start()
+    try:
+        s = _status(server.url)
+        for key in ("frames", "crc_errors", "drops", "reconnects", "seq", "pred_count"):
+            assert key in s
+        assert s["frames"] == 20 and s["seq"] == 19
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(server.url + "secret.txt", timeout=5)
+        assert err.value.code == 404
+        err.value.close()
+        with pytest.raises(MonitorError, match=f"--http-port {server.port}: .* in use"):
+            MonitorServer(state, port=server.port).start()
+    finally:
+        server.stop()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--replay", "{tmp}/missing.npz"], "no such file"),
+    (["--replay", "{tmp}/junk.tacwire"], "no valid tacwire frame"),
+    (["--replay", "{rec}", "--http-port", "70000"], None),
+])
+def test_cli_bad_input_is_one_line(argv, message, tmp_path, recording, capsys):
+    (tmp_path / "junk.tacwire").write_bytes(b"\x05\x01\x02\x03\x00" * 8)
+    argv = [a.format(tmp=tmp_path, rec=recording) for a in argv]
+    code = run(_parser, ["monitor", *argv])
+    err = capsys.readouterr().err
+    if message is None:
+        assert code == 2 and "--http-port" in err
+    else:
+        assert code == 3 and err.startswith("error: ") and message in err and len(err.strip().splitlines()) == 1
+
+
+# -- the page, in headless Chromium ----------------------------------------------------------------------------
+
+def _browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("needs Playwright for Python (pip install playwright; the browser is Debian's chromium)")
+    if not Path(CHROMIUM).exists():
+        pytest.skip("needs Debian's chromium (apt-get install --no-install-recommends chromium)")
+    return sync_playwright
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+
+
+def test_page_in_headless_chromium(recording, checkpoint, tmp_path):
+    sync_playwright = _browser()
+    state, source, server = build_monitor(_args("--replay", str(recording), "--checkpoint", str(checkpoint),
+                                                "--http-port", "0", "--out", str(tmp_path)))
+    server.start()
+    source.start()
+    errors: list[str] = []
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1100, "height": 960})
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(server.url)
+            page.wait_for_function("window.monitor.updates > 2 && window.monitor.predCount !== null")
+
+            # the count shown is the host readout's count at the seq shown (stream held so both sides agree)
+            source.pause()
+            seq = state.status()["seq"]
+            page.wait_for_function(f"window.monitor.seq === {seq} && window.monitor.draws > 0")
+            shown = page.evaluate("[document.getElementById('seq').textContent, "
+                                  "document.getElementById('pred-count').textContent]")
+            offline = _offline_counts(checkpoint, source.wire_force()[: seq + 1])
+            assert shown == [str(seq), str(int(offline[seq]))]
+
+            # the link counters on the page are the link's own and those of /api/status
+            api = _status(server.url)
+            link = source.counters()
+            ids = {"frames": "frames", "crc_errors": "crc-errors", "drops": "drops", "reconnects": "reconnects",
+                   "cobs_errors": "cobs-errors", "seq_gaps": "seq-gaps"}
+            page_vals = page.evaluate("(ids) => Object.fromEntries(Object.entries(ids).map(([k, id]) => "
+                                      "[k, Number(document.getElementById(id).textContent)]))", ids)
+            assert page_vals == {k: api[k] for k in ids}
+            assert (page_vals["frames"], page_vals["crc_errors"], page_vals["drops"]) == \
+                (link["frames_ok"], link["crc_errors"], link["frames_missing"])
+            assert api["seq"] == seq and api["pred_count"] == int(offline[seq])
+
+            # the trace moves: two screenshots of it 100 ticks (1 s of stream) apart differ
+            source.resume()
+            trace = page.locator("#trace")
+            draws = page.evaluate("window.monitor.draws")
+            page.wait_for_function(f"window.monitor.draws > {draws}")
+            first = _pixels(trace.screenshot())
+            page.wait_for_function(f"window.monitor.seq >= {seq + 100} && window.monitor.draws > {draws + 1}")
+            second = _pixels(trace.screenshot())
+            changed = np.mean(np.any(first != second, axis=-1))
+            assert changed > 0.002, f"only {changed:.4%} of the trace's pixels changed in 1 s of stream"
+
+            # the record button writes the stream as a recording
+            page.click("#record-btn")
+            page.wait_for_function("document.getElementById('record-msg').textContent.startsWith('saved ')")
+            saved = Path(page.text_content("#record-msg").removeprefix("saved ").split(" (")[0])
+            rec = load_recording(saved)
+            assert saved.parent == tmp_path and rec.n_samples > 100
+            np.testing.assert_allclose(rec.force_N[:100], source.wire_force()[:100], atol=1e-6)
+
+            # a corrupt frame on the wire shows up as one more CRC error (and one frame missing) on the page
+            crc0 = int(page.text_content("#crc-errors"))
+            drops0 = int(page.text_content("#drops"))
+            source.inject_corrupt_frame()
+            page.wait_for_function(f"document.getElementById('crc-errors').textContent === '{crc0 + 1}' && "
+                                   f"document.getElementById('drops').textContent === '{drops0 + 1}'")
+
+            shot = os.environ.get("MONITOR_SCREENSHOT")
+            if shot:
+                page.screenshot(path=shot, full_page=True)
+            browser.close()
+    finally:
+        source.stop()
+        server.stop()
+    assert errors == []
+
+
+def test_page_says_when_the_server_is_gone(recording, tiny_encoder):
+    sync_playwright = _browser()
+    host = HostEncoder(tiny_encoder, None, "tiny")
+    source = RecordingReplay(load_recording(recording))
+    state = MonitorState(MonitorConfig(), source.kind, host, source.description)
+    source.attach(state)
+    for _ in range(50):
+        source.tick()
+    server = MonitorServer(state, port=0).start()
+    stopped = threading.Event()
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page()
+            page.goto(server.url)
+            page.wait_for_function("window.monitor.updates > 0")
+            assert page.text_content("#pred-count") == "n/a"
+            assert "fresh" not in page.text_content("#encoder-note")   # the description passed in: "tiny"
+            server.stop()
+            stopped.set()
+            page.wait_for_function("document.getElementById('link-state').textContent === 'monitor offline'")
+            browser.close()
+    finally:
+        if not stopped.is_set():
+            server.stop()
