@@ -1,9 +1,10 @@
-"""A device-side stand-in until ``firmware_sim`` lands: a 100 Hz loop that takes one force sample,
-steps the TacMamba encoder once (O(1), ``TacMambaEncoder.step``) and writes the state as a float16
-tacwire frame into a ``tacwire.pty_device.PtyDevice``.
+"""The device side of the host demo: a 100 Hz loop that asks a frame source for one state per tick and writes
+it as a tacwire frame into a ``tacwire.pty_device.PtyDevice``.
 
-Any object with ``next_frame(seq, device_time_us) -> StateFrame`` can drive the loop, so the
-firmware simulator plugs in here unchanged (it writes into the same PtyDevice). The device clock
+Sources: ``EncoderStepSource`` takes one force sample and steps the TacMamba encoder once (O(1),
+``TacMambaEncoder.step``, float16 payload); ``WireReplaySource`` replays what ``firmware_sim run`` recorded,
+bit-exact; ``RampSource`` is a torch-free pattern for tests. Any object with
+``next_frame(seq, device_time_us) -> StateFrame`` can drive the loop. The device clock
 is ``time.monotonic()`` in microseconds, shared with the host in this single-process demo, which is
 what makes the sample -> token latency measurable end to end.
 """
@@ -45,6 +46,7 @@ class EncoderStepSource:
         self.encoder_generation = (self.encoder_generation + 1) % (1 << 16)
 
     def next_frame(self, seq: int, device_time_us: int) -> StateFrame:
+        """Step the encoder on force sample ``seq`` (wrapping) [N]; the frame carries the (D,) feature as float16."""
         x = torch.tensor([[self.force[seq % self.force.size]]])
         t0 = time.perf_counter()
         with torch.no_grad():

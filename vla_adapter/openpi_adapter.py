@@ -46,11 +46,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from openpi_client import websocket_client_policy
 
+from tacbase.errors import require_module
 from vla_adapter.errors import VlaAdapterError
 from vla_adapter.mailbox import MailboxRead, StateMailbox
 from vla_adapter.projector import TactileProjector
+
+websocket_client_policy = require_module("openpi_client.websocket_client_policy", "pip install 'openpi-client>=0.1'")
 
 TACTILE_STATE_KEY = "observation/tactile_state"
 TACTILE_TOKEN_KEY = "observation/tactile_token"

@@ -18,12 +18,15 @@ import time
 import traceback
 
 import numpy as np
-from openpi_client import base_policy, msgpack_numpy
-from websockets.exceptions import ConnectionClosed
-from websockets.sync.server import ServerConnection, serve
 
+from tacbase.errors import require_module
 from vla_adapter.errors import VlaAdapterError
 from vla_adapter.openpi_adapter import TACTILE_MASK_KEY, TACTILE_SEQ_KEY, TACTILE_TOKEN_KEY
+
+base_policy = require_module("openpi_client.base_policy", "pip install 'openpi-client>=0.1'")
+msgpack_numpy = require_module("openpi_client.msgpack_numpy", "pip install 'openpi-client>=0.1'")
+_ws_server = require_module("websockets.sync.server", "pip install 'websockets>=12'")
+ConnectionClosed = require_module("websockets.exceptions", "pip install 'websockets>=12'").ConnectionClosed
 
 LOOPBACK_HOSTS = ("127.0.0.1", "::1", "localhost")
 
@@ -59,7 +62,7 @@ class PolicyServerStandIn:
         return f"ws://{self.host}:{self.port}"
 
     def start(self) -> PolicyServerStandIn:
-        self._server = serve(self._handle, self.host, self._requested_port, compression=None, max_size=None)
+        self._server = _ws_server.serve(self._handle, self.host, self._requested_port, compression=None, max_size=None)
         self._thread = threading.Thread(target=self._server.serve_forever, name="policy-standin", daemon=True)
         self._thread.start()
         return self
@@ -78,7 +81,7 @@ class PolicyServerStandIn:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def _handle(self, ws: ServerConnection) -> None:
+    def _handle(self, ws) -> None:
         packer = msgpack_numpy.Packer()
         ws.send(packer.pack(self.metadata))
         while True:

@@ -16,11 +16,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import serial
 
+from tacbase.errors import require_module
 from tacwire import FrameDecoder
 from vla_adapter.errors import VlaAdapterError
 from vla_adapter.mailbox import StateMailbox
+
+serial = require_module("serial", "pip install 'pyserial>=3.5'")
 
 
 @dataclass(frozen=True)
