@@ -9,9 +9,22 @@ DEMO_OUT ?= build/demo
 # `python -m tacmamba train --task button --out DIR` (TrainConfig defaults) or `bench-accuracy`.
 DEMO_TRAIN_FLAGS ?= --stage1-steps 20 --short-steps 300 --stage2-steps 400 --window 2000 --episodes 24 --eval-episodes 2
 
-.PHONY: venv test demo lint bench clean
+.PHONY: venv toolchain test demo lint bench clean
 
 venv: $(STAMP)
+
+# The system tools the firmware stages need: the Arm cross compiler (the generated C kernel, timed on an
+# emulated Cortex-M) and QEMU (the STM32F405 board image). Installed with apt where this runs as root on a
+# Debian-like system; elsewhere the stages that need them say which packages are missing.
+ARM_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
+toolchain:
+	@if command -v arm-none-eabi-gcc >/dev/null 2>&1 && command -v qemu-system-arm >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  echo "installing $(ARM_PACKAGES) with apt-get"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	    $(ARM_PACKAGES) >/dev/null; \
+	else echo "warning: arm-none-eabi-gcc / qemu-system-arm missing and apt-get is not usable here;" \
+	  "install $(ARM_PACKAGES) (the firmware stages then run instead of skipping)"; fi
 
 # torch goes in first and pinned: the CPU wheel lies on this machine's disk, while an
 # unpinned `torch` pulled in by a dependency would download a multi-GB CUDA build.
@@ -21,7 +34,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --disable-pip-version-check -e '.[dev]'
 	touch $(STAMP)
 
-test: venv
+test: venv toolchain
 	$(PY) -m pytest -q
 
 lint: venv
@@ -29,7 +42,7 @@ lint: venv
 
 # The end-to-end job on built-in defaults, one stage per line, each reading the previous stage's files:
 # geometry -> FEM, and data -> encoder -> export -> firmware -> host.
-demo: venv
+demo: venv toolchain
 	$(PY) -m tacmamba demo --out $(DEMO_OUT)/encoder
 	$(PY) -m fingertip_cad build --out $(DEMO_OUT)/cad
 	$(PY) -m fem report --cad $(DEMO_OUT)/cad --out $(DEMO_OUT)/fem --no-progress
