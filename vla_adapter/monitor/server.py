@@ -126,13 +126,17 @@ class MonitorServer:
 
     async def _push(self, connection: ServerConnection) -> None:
         since = 0
+        loop = asyncio.get_running_loop()
+        next_t = loop.time()
         try:
             while True:
                 delta = self.state.delta(since)
                 since = delta["next"]
                 msg = {"type": "update", "status": self.state.status(), "delta": delta}
                 await connection.send(json.dumps(msg, allow_nan=False))
-                await asyncio.sleep(self.push_period_s)
+                # on a fixed schedule, so the time spent above does not lower the rate; never a burst to catch up
+                next_t = max(next_t + self.push_period_s, loop.time())
+                await asyncio.sleep(next_t - loop.time())
         except ConnectionClosed:
             pass
 
