@@ -15,6 +15,7 @@ from tacbase.cli_runner import add_quiet, bounded_float, bounded_int, run
 from tacbase.errors import EXIT_USAGE
 from vla_adapter.closed_loop_demo import MAX_POLICY_STEPS, DemoConfig
 from vla_adapter.errors import VlaAdapterError
+from vla_adapter.monitor.cli_command import add_parser as add_monitor_parser
 
 DEVICE_RATE_HZ = 100.0
 
@@ -117,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo(sub)
     _add_lerobot(sub)
     _add_stage2_moved(sub)
+    add_monitor_parser(sub)
     return ap
 
 
