@@ -1,5 +1,3 @@
-import sys
-
+import sys  # noqa: I001
 from .cli import main
-
 sys.exit(main())

@@ -35,7 +35,8 @@ POLICIES = ("skip", "hold")
 
 @dataclass
 class KernelTick:
-    """One kernel step: the int16 output, and either emulated counts or modelled cycles."""
+    """One kernel step: `out` the (n_out,) int16 output, and either the emulated counts (instructions, taken
+    branches, per-class counts) or `model_cycles`, cycles of the profile clock from the MAC model."""
 
     out: np.ndarray
     instructions: int | None = None
@@ -45,6 +46,10 @@ class KernelTick:
 
 
 class TickKernel(Protocol):
+    """One step of the encoder per tick: `tick(sample)` takes the tick's input (an int, or a (C,) array of C
+    channels) and returns the (n_out,) int16 output with its cost; `to_wire` (optional) maps an output onto
+    tacwire's 2^-frac_bits grid."""
+
     name: str
     n_out: int
     frac_bits: int
@@ -104,11 +109,12 @@ class LoopResult:
 
 
 def simulate(kernel: TickKernel, codes: np.ndarray, profile: MCUProfile, cfg: LoopConfig) -> LoopResult:
-    """Run the loop over ADC `codes` (T,) int. See the module docstring for the event rules."""
+    """Run the loop over the kernel inputs `codes`, (T,) int for one channel or (T, C) for C channels (one row per
+    tick, Q12 newtons for the TacMamba kernels). See the module docstring for the event rules."""
     codes = np.asarray(codes)
-    if codes.ndim != 1 or codes.size == 0:
-        raise FirmwareSimError(f"simulate needs a non-empty (T,) stream of ADC codes, got shape {codes.shape}")
-    n = int(codes.size)
+    if codes.ndim not in (1, 2) or codes.shape[0] == 0 or codes.size == 0:
+        raise FirmwareSimError(f"simulate needs a non-empty (T,) or (T, C) stream of samples, got shape {codes.shape}")
+    n = int(codes.shape[0])
     period = int(round(profile.clock_hz / cfg.tick_rate_hz))
     b = cfg.bound
     isr = int(math.ceil(profile.irq_entry_exit_cycles.at(b) + profile.adc_read_cycles.at(b)))
@@ -133,7 +139,7 @@ def simulate(kernel: TickKernel, codes: np.ndarray, profile: MCUProfile, cfg: Lo
 
     def run(k: int, t0: int) -> int:
         nonlocal last_out, seq, source
-        res = kernel.tick(int(codes[k]))
+        res = kernel.tick(int(codes[k]) if codes.ndim == 1 else codes[k])
         if res.instructions is not None:
             c = profile.cycles_for(res.classes, res.taken_branches, kernel.flash_weight_bytes, b)
             instr[k] = res.instructions

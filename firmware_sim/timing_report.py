@@ -1,13 +1,8 @@
-"""timing.json of a firmware run (issue contract keys exactly, plus extra fields) and its atomic writer."""
+"""timing.json of a firmware run: the contract keys (see `timing_dict`) plus extra fields."""
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
-
-from tacbase.atomic_output import atomic_write_bytes
 
 from .firmware_loop import LoopResult
 
@@ -17,7 +12,9 @@ def timing_dict(res: LoopResult, ram_state_bytes: int, flash_weight_bytes: int,
     """Contract: profile{name, clock_hz, cpi, source}, ticks, tick_period_us, cycles_per_tick{max,p99,mean},
     us_per_tick{max,p99,mean}, budget_utilization_max, overruns, ram_state_bytes, flash_weight_bytes,
     link_bytes_per_s, instruction_source, emulator{name, instructions_per_tick_max, bit_exact_vs_reference}|null.
-    cycles_per_tick covers the samples that ran (ISR + ADC + kernel + frame)."""
+    cycles_per_tick covers the samples that ran (ISR + ADC + kernel + frame), in cycles of the profile clock;
+    us_per_tick the same in microseconds; budget_utilization_max is the worst tick over the 10 ms period (1.0 = the
+    whole period); link_bytes_per_s is wire bytes over device time; the RAM/flash sizes are bytes."""
     p = res.profile
     ran = res.busy_cycles[res.start >= 0]
     if ran.size == 0:
@@ -58,7 +55,3 @@ def timing_dict(res: LoopResult, ram_state_bytes: int, flash_weight_bytes: int,
     out.update(extra or {})
     return out
 
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    """JSON to `path` via tacmamba's atomic writer; NaN/inf raise instead of writing invalid JSON."""
-    atomic_write_bytes(path, (json.dumps(data, indent=2, allow_nan=False) + "\n").encode("utf-8"))

@@ -1,38 +1,30 @@
-"""CLI contract (timing.json keys, outputs), the budget targets (default fits <= 1 ms on M4F; an over-budget
-config is reported), and clear errors on bad input."""
+"""`python -m firmware_sim run|budget`: the timing.json contract, the budget check, exit codes, bounded inputs and
+outputs that never destroy inputs or earlier runs. Driven in-process through main([...]) except one smoke test."""
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
-import torch
 
-from encoder_export.calibration import calibration_ranges, tactile_streams
-from encoder_export.firmware_image import write_image
-from encoder_export.quantize import quantize_encoder
-from firmware_sim.arm_emulator import have_unicorn
 from firmware_sim.cli import main
-from firmware_sim.cross_build import have_arm_gcc
-from tacmamba import EncoderConfig, TacMambaEncoder
+from firmware_sim.force_input import MAX_TICKS
+from tacbase.atomic_output import MANIFEST_NAME
 from tacwire import FrameDecoder
-
-needs_arm = pytest.mark.skipif(not have_arm_gcc() or not have_unicorn(),
-                               reason="emulated Cortex-M test skipped: arm-none-eabi-gcc missing "
-                                      "(apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi) or unicorn missing")
 
 CONTRACT = {"profile", "ticks", "tick_period_us", "cycles_per_tick", "us_per_tick", "budget_utilization_max",
             "overruns", "ram_state_bytes", "flash_weight_bytes", "link_bytes_per_s", "instruction_source", "emulator"}
 
 
 @pytest.fixture(scope="module")
-def image_path(tmp_path_factory):
-    torch.manual_seed(0)
-    enc = TacMambaEncoder(EncoderConfig()).eval()
-    img = quantize_encoder(enc, calibration_ranges(enc, tactile_streams(2, 600, 1, seed=0)))
+def image_path(default_image, tmp_path_factory):
+    from integer_step.image_format import write_image
+
     p = tmp_path_factory.mktemp("img") / "tacmamba.fwimg"
-    write_image(p, img)
+    write_image(p, default_image)
     return p
 
 
@@ -45,7 +37,13 @@ def _check_contract(t: dict):
     assert t["instruction_source"] in ("emulator", "model")
 
 
-@needs_arm
+def _recording(path, force, rate_hz=100.0):
+    force = np.asarray(force, dtype=np.float64)
+    np.savez(path, t_s=np.arange(force.shape[0]) / rate_hz, force_N=force, sample_rate_hz=np.float64(rate_hz))
+    return path
+
+
+@pytest.mark.needs_arm
 def test_run_default_encoder_on_m4f_emulated(image_path, tmp_path):
     out = tmp_path / "run"
     rc = main(["run", "--image", str(image_path), "--profile", "cortex-m4f-168", "--out", str(out),
@@ -55,7 +53,7 @@ def test_run_default_encoder_on_m4f_emulated(image_path, tmp_path):
     _check_contract(t)
     assert t["instruction_source"] == "emulator"
     assert set(t["emulator"]) >= {"name", "instructions_per_tick_max", "bit_exact_vs_reference"}
-    assert t["emulator"]["bit_exact_vs_reference"] is True
+    assert t["emulator"]["bit_exact_vs_reference"] is True and t["emulator"]["ticks_compared"] == 120
     assert t["emulator"]["fp_instructions"] == 0
     assert t["overruns"] == 0
     # Target: the encoder step itself within 1 ms (10 % of the tick) on the M4F @168 MHz.
@@ -72,12 +70,15 @@ def test_run_default_encoder_on_m4f_emulated(image_path, tmp_path):
     assert np.abs(frames[-1].values() - real).max() <= 2.0 ** -int(st["wire_frac_bits"]) + 1e-6
     assert frames[-1].frac_bits == int(st["wire_frac_bits"])
     assert t["link_bytes_per_s"] == pytest.approx(100 * len((out / "states.tacwire").read_bytes()) / 120)
+    # the whole set carries a manifest naming the command, so a later --out knows what it would replace
+    manifest = json.loads((out / MANIFEST_NAME).read_text())
+    assert manifest["command"] == "firmware_sim run" and manifest["complete"] is True
+    assert {"timing.json", "timeline.png", "states.npz", "states.tacwire"} <= set(manifest["files"])
 
 
 def test_run_model_only_and_recording_input(image_path, tmp_path):
-    rec = tmp_path / "rec.npz"
     t_s = np.arange(300) / 100.0
-    np.savez(rec, t_s=t_s, force_N=np.where((t_s > 1) & (t_s < 2), 3.0, 0.0))
+    rec = _recording(tmp_path / "rec.npz", np.where((t_s > 1) & (t_s < 2), 3.0, 0.0))
     out = tmp_path / "m0"
     rc = main(["run", "--image", str(image_path), "--profile", "cortex-m0plus-64", "--input", str(rec),
                "--out", str(out), "--no-emulator", "--quiet", "--policy", "hold"])
@@ -87,49 +88,122 @@ def test_run_model_only_and_recording_input(image_path, tmp_path):
     assert t["instruction_source"] == "model" and t["emulator"] is None and t["ticks"] == 300
 
 
-def test_bad_inputs_give_clear_errors(image_path, tmp_path, capsys):
-    assert main(["run", "--image", str(tmp_path / "missing.fwimg"), "--out", str(tmp_path / "o")]) == 2
-    assert "cannot read firmware image" in capsys.readouterr().err
+def test_a_recording_is_resampled_to_the_100hz_tick(image_path, tmp_path):
+    rec = _recording(tmp_path / "rec50.npz", np.linspace(0.0, 5.0, 100), rate_hz=50.0)
+    out = tmp_path / "r50"
+    assert main(["run", "--image", str(image_path), "--input", str(rec), "--out", str(out), "--no-emulator",
+                 "--quiet"]) == 0
+    t = json.loads((out / "timing.json").read_text())
+    assert t["ticks"] == 199 and "resampled from 50 Hz" in t["input"]
+
+
+def test_two_channel_recording_on_a_one_channel_image_is_refused(image_path, tmp_path, capsys):
+    rec = _recording(tmp_path / "two.npz", np.zeros((200, 2)))
+    out = tmp_path / "o2"
+    assert main(["run", "--image", str(image_path), "--input", str(rec), "--out", str(out), "--no-emulator"]) == 3
+    err = capsys.readouterr().err
+    assert "2 force channel(s)" in err and "takes 1" in err and str(rec) in err
+    assert not out.exists()
+
+
+def test_run_length_is_bounded_before_any_work(image_path, tmp_path, capsys):
+    assert main(["run", "--image", str(image_path), "--out", str(tmp_path / "o"), "--ticks", "1000000000"]) == 2
+    assert f"outside [1, {MAX_TICKS}]" in capsys.readouterr().err
+    # a 1 Hz recording whose timestamps span more than MAX_TICKS ticks at 100 Hz is refused before resampling
+    rec = _recording(tmp_path / "long.npz", np.zeros(MAX_TICKS // 100 + 2), rate_hz=1.0)
+    assert main(["run", "--image", str(image_path), "--input", str(rec), "--out", str(tmp_path / "o"),
+                 "--no-emulator"]) == 3
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_out_never_replaces_a_file_a_foreign_directory_or_an_input(image_path, tmp_path, capsys):
+    args = ["run", "--image", str(image_path), "--no-emulator", "--quiet", "--ticks", "20"]
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("keep me")
+    assert main([*args, "--out", str(a_file)]) == 3
+    assert "is not a directory" in capsys.readouterr().err and a_file.read_text() == "keep me"
+    foreign = tmp_path / "dataset"
+    foreign.mkdir()
+    (foreign / "episode.npz").write_bytes(b"data")
+    assert main([*args, "--out", str(foreign)]) == 3
+    assert "no toolkit command wrote" in capsys.readouterr().err
+    assert (foreign / "episode.npz").read_bytes() == b"data"
+    assert main([*args, "--out", str(image_path.parent)]) == 3
+    assert "input" in capsys.readouterr().err and image_path.exists()
+
+
+def test_a_second_run_into_the_same_out_needs_overwrite(image_path, tmp_path, capsys):
+    out = tmp_path / "again"
+    args = ["run", "--image", str(image_path), "--no-emulator", "--quiet", "--out", str(out)]
+    assert main([*args, "--ticks", "20"]) == 0
+    assert main([*args, "--ticks", "30"]) == 3
+    assert "--overwrite" in capsys.readouterr().err
+    assert json.loads((out / "timing.json").read_text())["ticks"] == 20
+    assert main([*args, "--ticks", "30", "--overwrite"]) == 0
+    assert json.loads((out / "timing.json").read_text())["ticks"] == 30
+
+
+def test_bad_inputs_give_one_line_errors_and_exit_3(image_path, tmp_path, capsys):
+    assert main(["run", "--image", str(tmp_path / "missing.fwimg"), "--out", str(tmp_path / "o")]) == 3
+    assert "missing.fwimg" in capsys.readouterr().err
     bad = tmp_path / "bad.fwimg"
     blob = bytearray(image_path.read_bytes())
     blob[-1] ^= 0xFF
     bad.write_bytes(bytes(blob))
-    assert main(["run", "--image", str(bad), "--out", str(tmp_path / "o")]) == 2
-    assert "CRC-32 mismatch" in capsys.readouterr().err
-    assert main(["run", "--image", str(image_path), "--profile", "z80-4", "--out", str(tmp_path / "o")]) == 2
+    assert main(["run", "--image", str(bad), "--out", str(tmp_path / "o")]) == 3
+    assert "CRC-32" in capsys.readouterr().err
+    assert main(["run", "--image", str(image_path), "--profile", "z80-4", "--out", str(tmp_path / "o")]) == 3
     assert "unknown MCU profile" in capsys.readouterr().err
     assert main(["run", "--image", str(image_path), "--out", str(tmp_path / "o"), "--input",
-                 str(tmp_path / "nope.npz")]) == 2
+                 str(tmp_path / "nope.npz")]) == 3
     assert "nope.npz" in capsys.readouterr().err
-    assert main(["budget", "--d-models", "8,x"]) == 2
+    assert not (tmp_path / "o").exists()
+    assert main(["budget", "--d-models", "8,x", "--out", str(tmp_path / "b")]) == 2
     assert "--d-models" in capsys.readouterr().err
+    assert main(["budget", "--d-models", "100000", "--out", str(tmp_path / "b")]) == 2
+    assert "[1, 512]" in capsys.readouterr().err
+    assert main(["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator"]) == 3
+    assert "--out DIR" in capsys.readouterr().err
 
 
-@needs_arm
-def test_budget_reports_an_over_budget_config(tmp_path):
-    from firmware_sim.budget import build_image, measure_kernel, probe_stream, rows_for_image, table_markdown
-
-    xq = probe_stream(2)
-    big = build_image(128, 4, calib_ticks=300)
-    rows = rows_for_image(big, {"cortex-m4": measure_kernel(big, "cortex-m4", xq, check_reference=False)})
-    m4 = next(r for r in rows if r.profile == "cortex-m4f-168")
-    assert m4.source == "emulator"
-    assert not m4.fits and m4.margin_ms < 0 and m4.utilization > 1.0
-    assert "**NO**" in table_markdown([m4])
-    small = build_image(8, 1, calib_ticks=300)
-    rows = rows_for_image(small, {"cortex-m4": measure_kernel(small, "cortex-m4", xq)})
-    m4 = next(r for r in rows if r.profile == "cortex-m4f-168")
-    assert m4.fits and m4.fits_high and m4.extra["bit_exact"] is True
-    # Profiles without a measurement of their core fall back to the MAC model, labelled as such.
-    assert next(r for r in rows if r.profile == "cortex-m0plus-64").source == "model"
+def test_cli_smoke_subprocess_exit_code_and_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "firmware_sim", "run", "--image", str(tmp_path / "none.fwimg"),
+                           "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 3
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "none.fwimg" in lines[0]
 
 
-def test_budget_cli_model_fallback_writes_report(tmp_path, capsys):
-    report = tmp_path / "budget.md"
-    rc = main(["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator", "--quiet", "--report", str(report)])
-    assert rc == 0
-    text = report.read_text()
+@pytest.mark.needs_arm
+def test_budget_exits_1_when_the_image_does_not_fit_a_required_profile(image_path, tmp_path, capsys):
+    out = tmp_path / "budget"
+    args = ["budget", "--image", str(image_path), "--d-models", "8", "--n-layers", "1", "--ticks", "2", "--quiet",
+            "--out", str(out)]
+    # the default image on the Cortex-M0+ @64 MHz takes more than the 10 ms tick (reports/firmware_budget.md)
+    assert main([*args, "--must-fit", "cortex-m4f-168,cortex-m0plus-64"]) == 1
+    assert "cortex-m0plus-64" in capsys.readouterr().err
+    data = json.loads((out / "firmware_budget.json").read_text())
+    img = [r for r in data["rows"] if r["d_model"] == 16 and r["n_layers"] == 2]
+    m0 = next(r for r in img if r["profile"] == "cortex-m0plus-64")
+    m4 = next(r for r in img if r["profile"] == "cortex-m4f-168")
+    assert m0["source"] == "emulator" and not m0["fits"] and m0["margin_ms"] < 0 and m0["utilization"] > 1.0
+    assert m4["fits"] and m4["extra"]["bit_exact"] is True
+    assert "**NO**" in (out / "firmware_budget.md").read_text()
+
+
+def test_budget_model_fallback_writes_report_with_out_and_report_alias(tmp_path, capsys):
+    out = tmp_path / "b"
+    assert main(["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator", "--quiet", "--out", str(out)]) == 0
+    text = (out / "firmware_budget.md").read_text()
     assert "cortex-m4f-168" in text and "| model |" in text
-    data = json.loads(report.with_suffix(".json").read_text())
+    data = json.loads((out / "firmware_budget.json").read_text())
     assert len(data["rows"]) == 4 and all(r["source"] == "model" for r in data["rows"])
+    again = ["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator", "--quiet", "--out", str(out)]
+    assert main(again) == 3                       # an earlier budget output is replaced only with --overwrite
+    assert main([*again, "--overwrite"]) == 0
+    report = tmp_path / "old" / "budget.md"
+    assert main(["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator", "--report", str(report)]) == 0
+    assert report.is_file() and report.with_suffix(".json").is_file()
     assert "profile" in capsys.readouterr().out

@@ -8,13 +8,9 @@ import numpy as np
 import pytest
 
 from firmware_sim.arm_emulator import CortexMEmulator, have_unicorn
-from firmware_sim.cross_build import build_host_library, build_target, have_arm_gcc, have_host_gcc
+from firmware_sim.cross_build import build_host_library, build_target, have_host_gcc
 from firmware_sim.errors import FirmwareSimError
 from firmware_sim.thumb_decode import classify_block, is_32bit
-
-needs_arm = pytest.mark.skipif(not have_arm_gcc() or not have_unicorn(),
-                               reason="arm-none-eabi-gcc (apt-get install gcc-arm-none-eabi "
-                                      "libnewlib-arm-none-eabi) or the unicorn package is missing")
 
 TOY_H = """#include <stdint.h>
 #define FW_N_OUT 8
@@ -80,7 +76,7 @@ def test_thumb_lengths_and_classes():
     assert cls["div"] == 1
 
 
-@needs_arm
+@pytest.mark.needs_arm
 @pytest.mark.parametrize("cpu", ["cortex-m4", "cortex-m0plus"])
 def test_emulated_toy_matches_python_and_per_instruction_count(toy_dir, tmp_path, cpu):
     import unicorn
@@ -123,3 +119,20 @@ def test_emulator_rejects_non_image(tmp_path):
         pytest.skip("unicorn missing")
     with pytest.raises(FirmwareSimError, match="entry table"):
         CortexMEmulator(b"\x00" * 64, "cortex-m4")
+
+
+@pytest.mark.needs_arm
+def test_pinned_instructions_per_tick_of_the_default_image(default_image):
+    # Regression pin of the firmware stage: emulated Cortex-M4 instructions of each of 8 ticks of the default image
+    # (conftest: default config, seed 0, calibrated on 2 x 800 ticks) on a 0..7 N ramp, measured with
+    # arm-none-eabi-gcc 12.2.1 -O3 and unicorn 2. It changes when the generated C (firmware_sim.c_codegen,
+    # c_runtime/tacmamba_step.c), the compiler version or flags, the quantizer's image, or the instruction
+    # counting change: re-measure and re-pin deliberately, saying why in the commit.
+    from firmware_sim.mcu_profiles import get_profile
+    from firmware_sim.tick_kernels import EmulatedTickKernel
+
+    kernel = EmulatedTickKernel(default_image, get_profile("cortex-m4f-168"))
+    kernel.reset()
+    counts = [kernel.tick(int(x)).instructions for x in np.arange(8) * 4096]
+    assert kernel.bit_exact is True
+    assert counts == [110238, 111328, 111445, 111498, 111536, 111539, 111526, 111549]

@@ -126,39 +126,40 @@ def test_loop_config_validation():
         LinkConfig(baud=10)
 
 
-def test_frames_reach_a_host_reader_through_the_tacwire_pty(tmp_path):
-    import threading
-    import time
+def test_two_channel_samples_reach_the_kernel_as_rows():
+    k = FixedCostKernel([1000])
+    codes = np.stack([np.arange(10), 100 + np.arange(10)], axis=1)
+    seen = []
+    inner = k.tick
 
+    def tick(sample):
+        seen.append(np.asarray(sample).tolist())
+        return inner(0)
+
+    k.tick = tick
+    res = simulate(k, codes, M4, LoopConfig())
+    assert res.ticks == 10 and seen[3] == [3, 103]
+
+
+def test_frames_reach_a_host_reader_through_the_tacwire_pty(tmp_path):
     import serial
 
-    from firmware_sim.cli import _replay_pty
+    from tacwire.pty_device import PtyDevice, stream_frames
 
     k = FixedCostKernel([1000])
     res = simulate(k, np.arange(40), M4, LoopConfig())
-    link_path = tmp_path / "ttyFINGER"
-    got = bytearray()
-
-    def reader():
-        t_end = time.monotonic() + 5
-        while not link_path.exists() and time.monotonic() < t_end:
-            time.sleep(0.005)
-        port = serial.Serial(str(link_path), timeout=0.05)
+    with PtyDevice(link_path=tmp_path / "ttyFINGER") as dev:
+        # the host opens the port before the device writes, as a host holding /dev/ttyACM0 open does
+        port = serial.Serial(dev.port, timeout=0.05)
         try:
-            while time.monotonic() < t_end and got.count(0) < 40:
-                try:
-                    got.extend(port.read(4096))
-                except serial.SerialException:
+            assert stream_frames(dev, bytes(res.link.wire)) == 40
+            dec = FrameDecoder(synced_at_start=True)
+            frames = []
+            for _ in range(400):               # until all 40 frames arrived; the bound only stops a broken run
+                frames += dec.feed(port.read(4096))
+                if len(frames) >= 40:
                     break
         finally:
             port.close()
-
-    th = threading.Thread(target=reader)
-    th.start()
-    time.sleep(0.1)
-    _replay_pty(bytes(res.link.wire), str(link_path), LinkConfig(every_n_ticks=1), realtime=True)
-    th.join(6)
-    frames = FrameDecoder().feed(bytes(got))
-    # the reader may join after the first frames and lose the last ones when the device end closes
-    assert len(frames) >= 30
-    assert [f.seq for f in frames] == list(range(frames[0].seq, frames[0].seq + len(frames)))
+    assert [f.seq for f in frames] == list(range(40))
+    assert dec.counters.crc_errors == 0

@@ -1,0 +1,94 @@
+"""One simulated firmware run: pick the kernel form, run the 100 Hz loop over the Q12 force samples, summarise.
+
+With the Arm toolchain the step runs as generated C on the emulated core of the profile and, unless told not
+to, is compared tick by tick with the numpy integer kernel; without it the numpy kernel runs and the MAC cycle
+model prices each tick (``instruction_source`` "model").
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tacbase.progress import progress
+
+from .firmware_loop import LoopConfig, LoopResult, TickKernel, simulate
+from .mcu_profiles import MCUProfile
+
+
+@dataclass
+class FirmwareRun:
+    """result: the loop's per-tick record; kernel: the kernel form that ran; emulator: its summary (None when the
+    numpy kernel ran); wall_s: host seconds the loop took."""
+
+    result: LoopResult
+    kernel: TickKernel
+    emulator: dict | None
+    wall_s: float
+
+    @property
+    def bit_exact(self) -> bool | None:
+        """True/False when the emulated C was compared with the numpy kernel on every tick, else None."""
+        if self.emulator is None or not self.emulator["ticks_compared"]:
+            return None
+        return bool(self.emulator["bit_exact_vs_reference"])
+
+
+def choose_emulator(requested: bool) -> bool:
+    """Whether the run can use the emulated core: requested and arm-none-eabi-gcc present (else a note)."""
+    from .cross_build import APT_HINT, have_arm_gcc
+
+    if requested and not have_arm_gcc():
+        print(f"note: arm-none-eabi-gcc not found ({APT_HINT}); falling back to the MAC cycle model",
+              file=sys.stderr)
+        return False
+    return requested
+
+
+def run_firmware(image, profile: MCUProfile, xq: np.ndarray, loop: LoopConfig, *, emulate: bool,
+                 check_reference: bool = True, build_dir: Path | None = None, quiet: bool = False) -> FirmwareRun:
+    """Run the loop over `xq` (T, C) int32 Q12 newtons (one row per tick) on `profile`.
+
+    `emulate`: the generated C on the emulated core (needs the Arm toolchain and unicorn); `build_dir` keeps its
+    sources and binaries (else a temporary directory). `check_reference` compares every emulated tick with the
+    numpy kernel.
+    """
+    from .tick_kernels import EmulatedTickKernel, ReferenceTickKernel
+
+    if emulate:
+        kernel = EmulatedTickKernel(image, profile, work_dir=build_dir, check_reference=check_reference)
+    else:
+        kernel = ReferenceTickKernel(image, profile)
+    codes = xq if xq.shape[1] > 1 else xq[:, 0]
+    bar = progress(total=len(codes), desc=f"firmware loop on {profile.name}", unit="tick", quiet=quiet)
+    inner = kernel.tick
+
+    def counted(code):
+        bar.update(1)
+        return inner(code)
+
+    kernel.tick = counted
+    t0 = time.perf_counter()
+    try:
+        res = simulate(kernel, codes, profile, loop)
+    finally:
+        bar.close()
+        kernel.tick = inner
+    wall = time.perf_counter() - t0
+    return FirmwareRun(res, kernel, emulator_summary(kernel, res, profile) if emulate else None, wall)
+
+
+def emulator_summary(kernel, res: LoopResult, profile: MCUProfile) -> dict:
+    """timing.json's ``emulator`` block: instruction counts per tick, bit-exactness, FP use, stack and text bytes."""
+    ran = res.instructions[res.instructions >= 0]
+    return {"name": kernel.name, "instructions_per_tick_max": int(kernel.max_instructions),
+            "bit_exact_vs_reference": kernel.bit_exact if kernel.bit_exact is not None else False,
+            "ticks_compared": kernel.ticks_run if kernel.reference is not None else 0,
+            "mismatched_ticks": kernel.mismatched_ticks, "cpu": profile.build_cpu,
+            "fp_instructions": int(kernel.fp_instructions), "stack_bytes": kernel.emu.stack_bytes_used(),
+            "text_bytes": kernel.build.text_bytes,
+            "instructions_per_tick_mean": float(ran.mean()) if ran.size else 0.0}
