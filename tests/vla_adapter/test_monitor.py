@@ -11,8 +11,11 @@ import argparse
 import io
 import json
 import os
+import re
 import shutil
-import threading
+import signal
+import subprocess
+import sys
 import time
 import urllib.error
 import urllib.request
@@ -33,7 +36,7 @@ from vla_adapter.monitor.errors import MonitorError
 from vla_adapter.monitor.host_encoder import HostEncoder
 from vla_adapter.monitor.monitor_state import STATES, MonitorConfig, MonitorState
 from vla_adapter.monitor.server import MonitorServer
-from vla_adapter.monitor.stream_source import CaptureReplay, RecordingReplay, StandinSource
+from vla_adapter.monitor.stream_source import CaptureReplay, RecordingReplay, SerialSource, StandinSource
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -172,7 +175,7 @@ def test_standin_device_vanishes_and_the_monitor_recovers(tiny_encoder):
         source.stop()
 
 
-def test_status_endpoint_and_http_errors(recording, tiny_encoder):
+def test_status_endpoint_and_http_errors(recording, tiny_encoder, capsys):
     host = HostEncoder(tiny_encoder, None, "tiny")
     source = RecordingReplay(load_recording(recording))
     state = MonitorState(MonitorConfig(), source.kind, host, source.description)
@@ -191,8 +194,43 @@ def test_status_endpoint_and_http_errors(recording, tiny_encoder):
         err.value.close()
         with pytest.raises(MonitorError, match=f"--http-port {server.port}: .* in use"):
             MonitorServer(state, port=server.port).start()
+        assert run(_parser, ["monitor", "--replay", str(recording), "--http-port", str(server.port)]) == 3
+        assert "in use" in capsys.readouterr().err
     finally:
         server.stop()
+
+
+def test_no_device_is_a_visible_state(tmp_path):
+    source = SerialSource(str(tmp_path / "ttyACM-missing"))
+    state = MonitorState(MonitorConfig(), STATES, None, source.description)
+    source.attach(state)
+    source.start()
+    try:
+        _wait(lambda: state.status()["last_error"] is not None, what="the failed open")
+        s = state.status()
+        assert s["link_state"] == "no device" and "ttyACM-missing" in s["last_error"] and s["frames"] == 0
+    finally:
+        source.stop()
+
+
+def test_cli_serves_the_contract_until_interrupted(recording):
+    """The one subprocess smoke test: `python -m vla_adapter monitor --replay ... --http-port 0`, Ctrl-C -> 130."""
+    proc = subprocess.Popen([sys.executable, "-m", "vla_adapter", "monitor", "--replay", str(recording),
+                             "--http-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).resolve().parents[2])
+    try:
+        line = proc.stdout.readline()   # printed once the server listens and the stream runs
+        url = re.match(r"monitor: (http://127\.0\.0\.1:\d+/) ", line)
+        assert url, (line, proc.stderr.read() if proc.poll() is not None else "")
+        _wait(lambda: _status(url.group(1))["frames"] > 0, what="the first frame")
+        s = _status(url.group(1))
+        assert {"frames", "crc_errors", "drops", "reconnects", "seq", "pred_count"} <= set(s)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -294,35 +332,13 @@ def test_page_in_headless_chromium(recording, checkpoint, tmp_path):
             shot = os.environ.get("MONITOR_SCREENSHOT")
             if shot:
                 page.screenshot(path=shot, full_page=True)
+
+            # the page says so when the monitor itself goes away (and keeps retrying)
+            server.stop()
+            page.wait_for_function("document.getElementById('link-state').textContent === 'monitor offline'")
+            assert "retrying" in page.text_content("#ws-state")
             browser.close()
     finally:
         source.stop()
         server.stop()
     assert errors == []
-
-
-def test_page_says_when_the_server_is_gone(recording, tiny_encoder):
-    sync_playwright = _browser()
-    host = HostEncoder(tiny_encoder, None, "tiny")
-    source = RecordingReplay(load_recording(recording))
-    state = MonitorState(MonitorConfig(), source.kind, host, source.description)
-    source.attach(state)
-    for _ in range(50):
-        source.tick()
-    server = MonitorServer(state, port=0).start()
-    stopped = threading.Event()
-    try:
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page()
-            page.goto(server.url)
-            page.wait_for_function("window.monitor.updates > 0")
-            assert page.text_content("#pred-count") == "n/a"
-            assert "fresh" not in page.text_content("#encoder-note")   # the description passed in: "tiny"
-            server.stop()
-            stopped.set()
-            page.wait_for_function("document.getElementById('link-state').textContent === 'monitor offline'")
-            browser.close()
-    finally:
-        if not stopped.is_set():
-            server.stop()

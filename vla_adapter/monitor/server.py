@@ -75,11 +75,15 @@ class MonitorServer:
         return self
 
     def stop(self) -> None:
+        """Close the server and every connection; a second call does nothing."""
+        if self._thread is None:
+            return
         if self._loop is not None and self._stopped is not None:
             self._loop.call_soon_threadsafe(self._stopped.set)
-        if self._thread is not None:
-            self._thread.join(10)
-            self._thread = None
+        self._thread.join(10)
+        if self._thread.is_alive():
+            raise MonitorError("the monitor's HTTP server did not stop within 10 s")
+        self._thread = self._loop = None
 
     async def _main(self, ready: Future) -> None:
         self._loop = asyncio.get_running_loop()
