@@ -7,16 +7,16 @@ Usage: .venv/bin/python benchmarks/phase_segmentation_f1.py [--episodes N] [--ou
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from tacbase.atomic_output import atomic_write_json, atomic_write_with  # noqa: E402
+from tacbase.cli_runner import add_quiet  # noqa: E402
+from tacbase.progress import progress  # noqa: E402
 from tactile_data import TASKS, GeneratorConfig, SensorConfig, generate_episode  # noqa: E402
 from tactile_data.phase_segmentation import (  # noqa: E402
     SegmentationConfig,
@@ -33,6 +33,7 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=30, help="episodes per task and noise level")
     ap.add_argument("--out", default="reports")
     ap.add_argument("--seed", type=int, default=0)
+    add_quiet(ap)
     args = ap.parse_args(argv)
     seg = SegmentationConfig()
     tol = int(round(0.05 * seg.sample_rate_hz))
@@ -41,8 +42,7 @@ def main(argv=None) -> int:
                "default_noise": {"white_noise_N": base.white_noise_N, "pink_noise_N": base.pink_noise_N,
                                  "drift_N_per_sqrt_s": base.drift_N_per_sqrt_s},
                "noise_scales": list(NOISE_SCALES), "tasks": {}}
-    from tqdm import tqdm
-    bar = tqdm(total=len(TASKS) * len(NOISE_SCALES), desc="segmentation F1")
+    bar = progress(total=len(TASKS) * len(NOISE_SCALES), desc="segmentation F1", quiet=args.quiet)
     for task in TASKS:
         rows = []
         for scale in NOISE_SCALES:
@@ -61,11 +61,7 @@ def main(argv=None) -> int:
     bar.close()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(results, fh, indent=2)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, out / "phase_segmentation_f1.json")
+    atomic_write_json(out / "phase_segmentation_f1.json", results)
 
     import matplotlib
     matplotlib.use("Agg")
@@ -82,11 +78,7 @@ def main(argv=None) -> int:
     ax.set_ylim(0, 1.02)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=out, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=110)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, out / "phase_segmentation_f1.png")
+    atomic_write_with(out / "phase_segmentation_f1.png", lambda fh: fig.savefig(fh, format="png", dpi=110))
     for task, rows in results["tasks"].items():
         print(task, " ".join(f"x{r['noise_scale']:g}:{r['f1']:.3f}" for r in rows))
     return 0

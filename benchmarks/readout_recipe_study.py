@@ -49,7 +49,10 @@ def run_one(name: str, overrides: dict, seed: int, eval_episodes: int) -> dict:
     import torch
 
     from tacmamba.accuracy_benchmark import VALIDATION_POOL_SEED
-    from tacmamba.training import TrainConfig, evaluate, make_pool, make_pools, train
+    from tacmamba.evaluation import evaluate
+    from tacmamba.train_config import TrainConfig
+    from tacmamba.training import train
+    from tacmamba.window_sampling import make_pool, make_pools
     torch.set_num_threads(1)
     cfg = TrainConfig(seed=seed, **overrides)
     t0 = time.perf_counter()
@@ -79,30 +82,51 @@ def markdown(report: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    from tacbase.cli_runner import bounded_int
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--eval-episodes", type=int, default=24)
-    ap.add_argument("--only", nargs="*", help="recipe names to run (default: all)")
-    ap.add_argument("--out", default=str(ROOT / "reports"))
-    args = ap.parse_args(argv)
-    names = args.only or list(RECIPES)
-    unknown = [n for n in names if n not in RECIPES]
-    if unknown or args.seeds < 1 or args.jobs < 1:
-        print(f"error: unknown recipe(s) {unknown} (choose from {list(RECIPES)}) or --seeds/--jobs < 1",
-              file=sys.stderr)
-        return 2
+    ap.add_argument("--seeds", type=bounded_int(1, 100, "--seeds"), default=2)
+    ap.add_argument("--jobs", type=bounded_int(1, 64, "--jobs"), default=2)
+    ap.add_argument("--eval-episodes", type=bounded_int(1, 10_000, "--eval-episodes"), default=24)
+    ap.add_argument("--only", nargs="*", choices=list(RECIPES), help="recipe names to run (default: all)")
+    ap.add_argument("--out", default=str(ROOT / "reports"), help="report directory (default: reports/)")
+    ap.set_defaults(func=study)
+    return ap
+
+
+def _kept_rows(old: Path, only) -> dict:
+    """The rows of an existing report that an --only run keeps (it updates its recipes' rows, keeps the others)."""
+    from tacbase.atomic_output import OutputError
+    if not (only and old.is_file()):
+        return {}
+    try:
+        kept = json.loads(old.read_text())["recipes"]
+    except (ValueError, KeyError, TypeError) as e:
+        raise OutputError(f"cannot merge into {old}: {e!r} (delete it or run every recipe)") from None
+    if not isinstance(kept, dict):
+        raise OutputError(f"cannot merge into {old}: 'recipes' is not a mapping (delete it or run every recipe)")
+    return kept
+
+
+def main(argv=None) -> int:
+    from tacbase.cli_runner import run
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser
+    return run(lambda: _with_command(parser(), argv), argv)
+
+
+def _with_command(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.ArgumentParser:
+    # the report records the command line that produced it
+    parser.set_defaults(command_line=" ".join(["python benchmarks/readout_recipe_study.py", *argv]))
+    return parser
+
+
+def study(args) -> int:
     from tacbase.atomic_output import atomic_write_bytes, atomic_write_json
     from tacmamba.accuracy_benchmark import VALIDATION_POOL_SEED
+    names = args.only or list(RECIPES)
     out = Path(args.out)
-    # an --only run updates its recipes' rows in an existing report and keeps the others
-    old = out / "encoder_recipe_study.json"
-    try:
-        kept = json.loads(old.read_text())["recipes"] if args.only and old.is_file() else {}
-    except (OSError, ValueError, KeyError) as e:
-        print(f"error: cannot merge into {old}: {e!r} (delete it or run every recipe)", file=sys.stderr)
-        return 2
+    kept = _kept_rows(out / "encoder_recipe_study.json", args.only)
     tasks = [(n, RECIPES[n][1], s, args.eval_episodes) for n in names for s in range(args.seeds)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as ex:
@@ -111,14 +135,10 @@ def main(argv=None) -> int:
     recipes.update({n: [r for r in rows if r["recipe"] == n] for n in names})
     report = {"model": "tacmamba", "task": "button", "eval_episodes": args.eval_episodes,
               "validation_pool_seed": VALIDATION_POOL_SEED, "wall_seconds": time.perf_counter() - t0,
-              "command": " ".join(["python benchmarks/readout_recipe_study.py", *(argv or sys.argv[1:])]),
+              "command": args.command_line,
               "descriptions": {n: RECIPES[n][0] for n in recipes}, "recipes": recipes}
-    try:
-        atomic_write_json(out / "encoder_recipe_study.json", report)
-        atomic_write_bytes(out / "encoder_recipe_study.md", markdown(report).encode("utf-8"))
-    except OSError as e:
-        print(f"error: cannot write the report to --out {out}: {e}", file=sys.stderr)
-        return 2
+    atomic_write_json(out / "encoder_recipe_study.json", report)
+    atomic_write_bytes(out / "encoder_recipe_study.md", markdown(report).encode("utf-8"))
     print(markdown(report))
     return 0
 

@@ -181,9 +181,8 @@ def _plot(results: list[dict], variants: list[dict], path: Path) -> None:
     ax1.set_title("Step latency vs history (1 thread)")
     ax2.set_title("Peak memory vs history")
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    os.replace(tmp, path)
+    from tacbase.atomic_output import atomic_write_with
+    atomic_write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=120))
 
 
 def main() -> int:
@@ -195,6 +194,7 @@ def main() -> int:
     p.add_argument("--out", default=str(ROOT / "reports"))
     p.add_argument("--worker", nargs=2, metavar=("MODEL", "HISTORY"), help=argparse.SUPPRESS)
     p.add_argument("--training-worker", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     args = p.parse_args()
     if args.worker:
         print(json.dumps(_worker(args.worker[0], int(args.worker[1]), args.budget_s, args.seed)))
@@ -203,13 +203,12 @@ def main() -> int:
         print(json.dumps(_training(args.seed)))
         return 0
 
-    from tqdm import tqdm
-
+    from tacbase.progress import progress
     from tacmamba import EncoderConfig
 
     cells = [(m, h) for m in args.models for h in args.histories]
     results, variants = [], []
-    for model, history in tqdm(cells, desc="latency cells", unit="cell"):
+    for model, history in progress(cells, desc="latency cells", unit="cell", quiet=args.quiet):
         row = _run_worker(["--worker", model, str(history), "--budget-s", str(args.budget_s),
                            "--seed", str(args.seed)])
         (variants if model in VARIANTS else results).append(row)
@@ -249,11 +248,9 @@ def main() -> int:
                   "baseline. Machine: 2 shared cores; latencies include scheduler noise."),
         "command": "python benchmarks/step_latency.py",
     }
+    from tacbase.atomic_output import atomic_write_json
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "encoder_latency.json.tmp"
-    tmp.write_text(json.dumps(report, indent=2))
-    os.replace(tmp, out / "encoder_latency.json")
+    atomic_write_json(out / "encoder_latency.json", report)
     _plot(results, variants, out / "encoder_latency.png")
     print(json.dumps({"ratios": ratios, "targets_met": targets, "training": training}, indent=2))
     return 0

@@ -13,6 +13,7 @@ Writes ``reports/encoder_accuracy.json`` and ``reports/encoder_table.md``.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import resource
@@ -25,8 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from tacbase.atomic_output import atomic_write_bytes, atomic_write_json, atomic_write_with
-from tactile_data.errors import TactileDataError
+from tacbase.cli_runner import add_quiet, bounded_int
+from tacbase.errors import ToolkitError
 from tactile_data.task_generators import TASKS
+
+from .config import ConfigError
+from .train_config import MAX_EPISODES, MAX_STEPS, MAX_WINDOW_TICKS
 
 TABLE_MODELS = ("cnn1d", "transformer", "bilstm", "lstm", "tacmamba")
 PAPER_NAMES = {"cnn1d": "1D-CNN", "transformer": "Transformer", "bilstm": "Bi-LSTM", "lstm": "Single-LSTM",
@@ -45,20 +50,30 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("bench-accuracy", help="Table I: accuracy / latency / memory of TacMamba vs baselines")
     p.add_argument("--task", choices=TASKS, default="button")
     p.add_argument("--models", default=",".join(TABLE_MODELS), help="comma-separated subset")
-    p.add_argument("--seeds", type=int, default=2)
-    p.add_argument("--history", type=int, default=5000, help="evaluation history in ticks")
-    p.add_argument("--eval-episodes", type=int, default=24)
-    p.add_argument("--stage1-steps", type=int, default=None)
-    p.add_argument("--stage2-steps", type=int, default=None)
-    p.add_argument("--window", type=int, default=None, help="long training window in ticks")
-    p.add_argument("--short-steps", type=int, default=None, help="readout steps on short windows first")
-    p.add_argument("--episodes", type=int, default=None, help="training episodes")
-    p.add_argument("--latency-steps", type=int, default=20)
-    p.add_argument("--out", default="reports")
+    p.add_argument("--seeds", type=bounded_int(1, 100, "--seeds"), default=2)
+    p.add_argument("--history", type=bounded_int(500, MAX_WINDOW_TICKS, "--history"), default=5000,
+                   help="evaluation history in 100 Hz ticks")
+    p.add_argument("--eval-episodes", type=bounded_int(1, MAX_EPISODES, "--eval-episodes"), default=24)
+    steps = bounded_int(0, MAX_STEPS, "steps")
+    p.add_argument("--stage1-steps", type=steps, default=None)
+    p.add_argument("--readout-steps", type=steps, default=None, help="readout (count + phase) steps in all")
+    p.add_argument("--stage2-steps", dest="readout_steps", type=steps, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--window", type=bounded_int(500, MAX_WINDOW_TICKS, "--window"), default=None,
+                   help="long training window in 100 Hz ticks")
+    p.add_argument("--short-steps", type=steps, default=None, help="readout steps on short windows first")
+    p.add_argument("--episodes", type=bounded_int(1, MAX_EPISODES, "--episodes"), default=None,
+                   help="training episodes")
+    p.add_argument("--latency-steps", type=bounded_int(1, 100_000, "--latency-steps"), default=20)
+    p.add_argument("--out", default="reports", help="report directory (default: reports/, the committed table)")
     p.add_argument("--tiny", action="store_true", help="tiny sizes for tests (minutes -> seconds)")
-    p.add_argument("--jobs", type=int, default=2, help="models trained in parallel (one torch thread each)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--jobs", type=bounded_int(1, 64, "--jobs"), default=2,
+                   help="models trained in parallel (one torch thread each)")
+    add_quiet(p, no_progress_alias=True)
     p.set_defaults(func=run)
+
+
+class BenchmarkError(ToolkitError):
+    """A benchmark child process failed; the message carries the end of its stderr."""
 
 
 # ----------------------------------------------------------------------------- latency / memory child
@@ -83,7 +98,7 @@ def _warm_state(model, name: str, x):
 def _child(spec_json: str) -> None:
     import torch
 
-    from .training import TrainConfig, build_model
+    from .train_config import TrainConfig, build_model
     torch.set_num_threads(1)
     spec = json.loads(spec_json)
     cfg = TrainConfig.from_dict(spec["train_config"])
@@ -130,14 +145,14 @@ def measure_inference(train_config: dict, history: int, steps: int) -> dict:
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     r = subprocess.run([sys.executable, "-c", code, spec], capture_output=True, text=True, env=env, timeout=1800)
     if r.returncode != 0:
-        raise RuntimeError(f"latency child for {train_config['model']} failed: {r.stderr.strip()[-2000:]}")
+        raise BenchmarkError(f"latency child for {train_config['model']} failed: {r.stderr.strip()[-2000:]}")
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 # ----------------------------------------------------------------------------- benchmark
 
 def default_config(model: str, task: str, seed: int, tiny: bool):
-    from .training import TrainConfig
+    from .train_config import TrainConfig
     # the default budget is TrainConfig's: Stage 1 on 20 short batches, readout 1500 steps on 1000-tick
     # dense windows (batch 4) then 300 steps on 5000-tick windows (batch 2). The earlier budget (150 steps
     # on 600-tick windows, 450 long steps) left every model at <= 80%: event detection, not retention,
@@ -155,7 +170,10 @@ def _train_and_score(m: str, task: str, seeds: int, history: int, eval_episodes:
     """Train ``m`` for every seed and score it on the held-out episodes: (row without latency, config)."""
     import torch
 
-    from .training import evaluate, make_pool, make_pools, train, with_overrides
+    from .evaluation import evaluate
+    from .train_config import with_overrides
+    from .training import train
+    from .window_sampling import make_pool, make_pools
     torch.set_num_threads(threads)
     eval_pool = make_pool(task, eval_episodes, history, TEST_POOL_SEED)
     accs, accs_all, sps, train_s, cfg, pools, res = [], [], [], [], None, None, None
@@ -191,11 +209,11 @@ def run_benchmark(task: str = "button", models=TABLE_MODELS, seeds: int = 2, his
     import torch
     for m in models:
         if m not in TABLE_MODELS:
-            raise TactileDataError(f"bench-accuracy: unknown model {m!r}; choose from {TABLE_MODELS}")
+            raise ConfigError(f"bench-accuracy: unknown model {m!r}; choose from {TABLE_MODELS}")
     if seeds < 1:
-        raise TactileDataError(f"bench-accuracy: --seeds={seeds!r} must be >= 1")
+        raise ConfigError(f"bench-accuracy: --seeds={seeds!r} must be >= 1")
     if jobs < 1:
-        raise TactileDataError(f"bench-accuracy: --jobs={jobs!r} must be >= 1")
+        raise ConfigError(f"bench-accuracy: --jobs={jobs!r} must be >= 1")
     t_start = time.perf_counter()
     threads = 1 if jobs > 1 else max(1, min(2, os.cpu_count() or 1))
     # slowest first, so parallel jobs finish together; rows go back to the table order afterwards
@@ -300,16 +318,16 @@ def write_reports(report: dict, out: Path) -> None:
 
 
 def run(args) -> int:
-    try:
-        models = [m.strip() for m in args.models.split(",") if m.strip()]
-        overrides = {"stage1_steps": args.stage1_steps, "stage2_steps": args.stage2_steps,
-                     "short_steps": args.short_steps, "window_ticks": args.window,
-                     "n_train_episodes": args.episodes, "n_short_episodes": args.episodes}
-        rep = run_benchmark(args.task, models, args.seeds, args.history, args.eval_episodes, overrides,
-                            args.latency_steps, args.out, args.tiny, progress=not args.quiet, jobs=args.jobs)
-        print(table_markdown(rep))
-        print(f"wrote {Path(args.out) / 'encoder_accuracy.json'} and {Path(args.out) / 'encoder_table.md'}")
-        return 0
-    except (TactileDataError, ValueError, OSError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    overrides = {"stage1_steps": args.stage1_steps, "stage2_steps": args.readout_steps,
+                 "short_steps": args.short_steps, "window_ticks": args.window,
+                 "n_train_episodes": args.episodes, "n_short_episodes": args.episodes}
+    # every recipe is validated before the first model trains, not in a worker minutes later
+    from .train_config import with_overrides
+    for m in models:
+        with_overrides(default_config(m, args.task, 0, args.tiny), **overrides)
+    rep = run_benchmark(args.task, models, args.seeds, args.history, args.eval_episodes, overrides,
+                        args.latency_steps, args.out, args.tiny, progress=not args.quiet, jobs=args.jobs)
+    print(table_markdown(rep))
+    print(f"wrote {Path(args.out) / 'encoder_accuracy.json'} and {Path(args.out) / 'encoder_table.md'}")
+    return 0

@@ -14,6 +14,11 @@ from dataclasses import asdict, dataclass, fields
 from tacbase.errors import ToolkitError
 
 REVIN_MODES = ("streaming", "window", "none")
+# Upper bounds, checked before anything is built: far above a fingertip encoder (the default has ~10 k
+# parameters), low enough that a typo or a hostile config file is a one-line error, not a hang.
+MAX_SIZES = {"d_model": 4096, "n_layers": 64, "d_state": 256, "d_conv": 16, "expand": 16, "n_channels": 64,
+             "scan_chunk": 65536}
+MAX_PARAMETERS = 50_000_000
 
 
 class ConfigError(ToolkitError, ValueError):
@@ -39,7 +44,7 @@ class EncoderConfig:
     revin: "streaming" (causal EMA statistics, used in training and deployment), "window"
         (Kim et al. 2022 per-window statistics, non-causal, for offline comparison) or "none" (no
         statistics, only the learnable per-channel affine; what the trained checkpoints use, see
-        tacmamba/training.py).
+        tacmamba/train_config.py).
     revin_tau_s: time constant of the streaming statistics, seconds.
     revin_sigma_floor_N: floor on the normalising standard deviation, newtons, so an idle, noise-only
         signal is not blown up to unit variance.
@@ -76,16 +81,28 @@ class EncoderConfig:
         for name in ("d_model", "n_layers", "d_state", "d_conv", "expand", "n_channels", "scan_chunk"):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, name, v, "an integer >= 1")
-        _check(self.d_model <= 4096, "d_model", self.d_model, "<= 4096")
-        _check(self.d_conv <= 16, "d_conv", self.d_conv, "an integer in [1, 16]")
-        _check(isinstance(self.dt_rank, int) and self.dt_rank >= 0, "dt_rank", self.dt_rank,
-               "an integer >= 0 (0 = auto, ceil(d_model / 16))")
+        for name, hi in MAX_SIZES.items():
+            _check(getattr(self, name) <= hi, name, getattr(self, name), f"an integer in [1, {hi}]")
+        _check(isinstance(self.dt_rank, int) and not isinstance(self.dt_rank, bool)
+               and 0 <= self.dt_rank <= self.d_model, "dt_rank", self.dt_rank,
+               f"an integer in [0, d_model = {self.d_model}] (0 = auto, ceil(d_model / 16))")
+        _check(self.parameter_estimate <= MAX_PARAMETERS, "d_model", self.d_model,
+               f"a model of at most {MAX_PARAMETERS} parameters (MAX_PARAMETERS); these sizes give "
+               f"~{self.parameter_estimate}")
         _check(self.revin in REVIN_MODES, "revin", self.revin, f"one of {REVIN_MODES}")
         for name in ("revin_tau_s", "revin_sigma_floor_N", "sample_rate_hz", "dt_min", "dt_max",
                      "dt_init_floor", "rms_norm_eps"):
             v = getattr(self, name)
             _check(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, name, v, "a finite number > 0")
         _check(self.dt_min < self.dt_max, "dt_min", self.dt_min, f"< dt_max = {self.dt_max}")
+
+    @property
+    def parameter_estimate(self) -> int:
+        """Parameters of the encoder these sizes build (the count of model_cost.step_cost, from the config)."""
+        D, E, N, K = self.d_model, self.d_inner, self.d_state, self.d_conv
+        R = self.dt_rank_resolved
+        per_layer = D * 2 * E + E * K + E + E * (R + 2 * N) + R * E + E + E * N + E + E * D + D
+        return self.n_channels * 2 + 3 * D + self.n_layers * per_layer
 
     # Derived sizes, named as in the reference implementation.
     @property
@@ -111,6 +128,8 @@ class EncoderConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> EncoderConfig:
+        if not isinstance(data, dict):
+            raise ConfigError(f"EncoderConfig: expected a mapping of fields, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:

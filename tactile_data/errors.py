@@ -1,7 +1,7 @@
 """Error type raised by the tactile data stage (generator configs, recordings, real-data loading).
 
-The CLI catches :class:`TactileDataError` and prints ``error: <message>`` (exit code 2) instead of a
-traceback, so every message names the offending parameter / file / line / value.
+Command lines print a :class:`TactileDataError` as one line ``error: <message>`` (exit code 3) instead of a
+traceback, so every message names the offending parameter / file / line / value and what was expected.
 """
 
 from __future__ import annotations

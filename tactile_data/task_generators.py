@@ -29,6 +29,7 @@ from .sensor_model import SensorConfig, apply_sensor
 from .switch_curves import SwitchCurve, click_curves
 
 TASKS = ("button", "fries", "cloth")
+MAX_EPISODE_TICKS = 1_000_000   # one generated episode: 10 000 s of the 100 Hz stream
 STATE_NAMES = ("seeking", "in_contact", "done")
 
 
@@ -46,8 +47,9 @@ class GeneratorConfig:
     def __post_init__(self):
         if self.task not in TASKS:
             raise TactileDataError(f"GeneratorConfig.task={self.task!r} must be one of {TASKS}")
-        if int(self.length_ticks) < 500:
-            raise TactileDataError(f"GeneratorConfig.length_ticks={self.length_ticks!r} must be >= 500")
+        if not 500 <= int(self.length_ticks) <= MAX_EPISODE_TICKS:
+            raise TactileDataError(f"GeneratorConfig.length_ticks={self.length_ticks!r}: expected ticks in "
+                                   f"[500, {MAX_EPISODE_TICKS}] (MAX_EPISODE_TICKS)")
         if self.sample_rate_hz != 100.0:
             raise TactileDataError(f"GeneratorConfig.sample_rate_hz={self.sample_rate_hz!r}: the task "
                                    "timings are written for the 100 Hz stream (resample afterwards)")

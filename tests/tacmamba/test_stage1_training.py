@@ -1,14 +1,17 @@
-import json
-import subprocess
-import sys
+"""Training: determinism and resume, the same protocol for baselines, config bounds, one pinned accuracy."""
+
 from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
-from tacmamba.training import TrainConfig, evaluate, load_training, make_pool, resume_state, train
-from tactile_data import TactileDataError
+from tacmamba import ConfigError
+from tacmamba.evaluation import evaluate
+from tacmamba.train_config import MAX_WINDOW_TICKS, TrainConfig
+from tacmamba.training import train
+from tacmamba.training_checkpoint import load_training, resume_state
+from tacmamba.window_sampling import make_pool
 
 TINY = TrainConfig(window_ticks=600, short_window_ticks=600, n_train_episodes=6, n_short_episodes=6, short_steps=1,
                    stage1_steps=3, stage2_steps=3, batch_size=2,
@@ -39,46 +42,41 @@ def test_same_protocol_for_baselines(model):
     assert 0.0 <= ev["accuracy"] <= 1.0 and ev["query_ticks"] == 20
 
 
-def test_config_validation():
-    with pytest.raises(TactileDataError, match="model"):
-        TrainConfig(model="gru")
-    with pytest.raises(TactileDataError, match="window_ticks"):
-        TrainConfig(window_ticks=10)
-    with pytest.raises(TactileDataError, match="uniform_tick_weight"):
-        TrainConfig(uniform_tick_weight=2.0)
-    with pytest.raises(TactileDataError, match="dt_min"):
-        TrainConfig(dt_min=0.0)
+@pytest.mark.parametrize("kw,needle", [
+    ({"model": "gru"}, "model"),
+    ({"window_ticks": 10}, "window_ticks"),
+    ({"window_ticks": 10 ** 9}, f"{MAX_WINDOW_TICKS}"),
+    ({"uniform_tick_weight": 2.0}, "uniform_tick_weight"),
+    ({"dt_min": 0.0}, "dt_min"),
+    ({"n_layers": 10 ** 7}, "n_layers"),
+    ({"n_train_episodes": 10_000, "window_ticks": 100_000}, "MAX_POOL_TICKS"),
+    # a batch larger than the pool it is drawn from, the old "Cannot take a larger sample than population"
+    ({"n_short_episodes": 2, "batch_size": 4}, "n_short_episodes = 2"),
+    ({"n_train_episodes": 1, "long_batch_size": 2}, "long-window batch"),
+    ({"eval_queries_per_episode": 600, "eval_ticks": 500}, "eval_ticks = 500"),
+])
+def test_config_bounds_name_the_field(kw, needle):
+    with pytest.raises(ConfigError, match=needle):
+        TrainConfig(**kw)
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "tacmamba", *args], capture_output=True, text=True)
+def test_empty_pool_is_a_named_error():
+    # the old "need at least one array to stack"
+    with pytest.raises(ConfigError, match="n = 0 episodes of 'button'"):
+        make_pool("button", 0, 600, 0)
 
 
-def test_train_and_eval_cli(tmp_path):
-    out = tmp_path / "run"
-    r = _cli("train", "--task", "button", "--out", str(out), "--stage1-steps", "2", "--stage2-steps", "2",
-             "--window", "600", "--episodes", "4", "--eval-episodes", "1", "--quiet")
-    assert r.returncode == 0, r.stderr
-    assert (out / "encoder.ckpt").is_file() and (out / "loss_curves.png").is_file()
-    log = json.loads((out / "train_log.json").read_text())
-    assert len(log["stage1_loss"]) == 2 and "samples_per_s" in log
-    rec = tmp_path / "rec.npz"
-    r = subprocess.run([sys.executable, "-m", "tacmamba", "data", "generate", "--ticks", "800",
-                        "--out", str(rec)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-    pred = tmp_path / "pred.npz"
-    r = _cli("eval", "--checkpoint", str(out / "encoder.ckpt"), "--data", str(rec), "--predictions", str(pred))
-    assert r.returncode == 0, r.stderr
-    last = r.stdout.strip().splitlines()[-1]
-    assert last.startswith("accuracy=") and 0.0 <= float(last.split("=")[1]) <= 1.0
-    p = np.load(pred)
-    assert p["pred_count"].shape == (800,) and np.issubdtype(p["pred_count"].dtype, np.integer)
-    # without labels: predictions only, still pred_count
-    z = dict(np.load(rec))
-    nolab = tmp_path / "nolab.npz"
-    np.savez(nolab, t_s=z["t_s"], force_N=z["force_N"])
-    r = _cli("eval", "--checkpoint", str(out / "encoder.ckpt"), "--data", str(nolab), "--predictions", str(pred))
-    assert r.returncode == 0 and "accuracy=" not in r.stdout
-    assert np.load(pred)["pred_count"].shape == (800,)
-    r = _cli("eval", "--checkpoint", str(tmp_path / "missing.ckpt"), "--data", str(rec))
-    assert r.returncode == 2 and r.stderr.startswith("error:") and "Traceback" not in r.stderr
+def test_pinned_tiny_run_accuracy():
+    """Regression pin: a tiny deterministic run (d_model 8, 1 layer, 150 readout steps on 600-tick windows, 1 torch
+    thread) scores 0.5375 count accuracy at 400 query ticks of 4 held-out episodes (measured, torch 2.13 CPU).
+
+    The number changes with the training recipe (sampling, augmentation, losses, lr schedule), the encoder's
+    initialisation or numerics, or the generators; a torch/BLAS version can move it by a query tick or two.
+    """
+    torch.set_num_threads(1)
+    cfg = TrainConfig(window_ticks=600, short_window_ticks=600, n_train_episodes=4, n_short_episodes=16,
+                      short_attempts_per_5000=(10, 25), stage1_steps=3, short_steps=150, stage2_steps=150,
+                      batch_size=4, pairs_per_class=4, d_model=8, n_layers=1, d_state=4)
+    res = train(cfg, progress=False)
+    ev = evaluate(res.model, res.readout, "tacmamba", make_pool("button", 4, 600, 7, (10, 25)), cfg.n_count, 100)
+    assert ev["accuracy"] == pytest.approx(0.5375, abs=0.02)

@@ -80,3 +80,17 @@ def test_augmentation_keeps_labels_aligned():
     f2, lab2 = time_warp(ep.true_force_N, ep.labels, rng, strength=0.3)
     assert lab2["label_count"][-1] == ep.labels["label_count"][-1]
     assert abs(f2.max() - ep.true_force_N.max()) < 0.35 * ep.true_force_N.max()
+
+
+def test_pinned_button_episode():
+    """Regression pin: the button episode of generator seed 0, 1000 ticks (measured values).
+
+    It changes with the switch-curve data, the click or sensor model, the event layout or the order in which the
+    generator draws random numbers; numpy's PCG64 stream itself is stable across versions.
+    """
+    ep = generate_episode(GeneratorConfig(task="button", length_ticks=1000), np.random.default_rng(0))
+    assert [s for s, _ in ep.events] == [609]
+    assert np.flatnonzero(np.diff(ep.labels["label_count"])).tolist() == [614]
+    assert ep.target_count == 2
+    assert float(ep.force_N.sum()) == pytest.approx(86.5498046875, rel=1e-6)
+    assert float(ep.true_force_N.sum()) == pytest.approx(52.69055938720703, rel=1e-6)

@@ -1,0 +1,88 @@
+"""Training and evaluation windows: generated episodes stacked into pools, and augmented batches drawn from them.
+
+A pool holds N episodes of L ticks (100 Hz) with their count / phase labels and the automatic segmentation
+of the *measured* force (the Stage-1 phases, which need no labels).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from tacbase.progress import progress
+from tactile_data.augmentation import AugmentConfig, augment
+from tactile_data.phase_segmentation import segment_index, segment_phases
+from tactile_data.task_generators import GeneratorConfig, generate_episode
+
+from .config import ConfigError
+
+# the training pools are seeded independently of the model seed, so every model and seed of a comparison
+# sees the same episodes
+SHORT_POOL_SEED = 1001
+LONG_POOL_SEED = 1000
+
+
+@dataclass
+class Pool:
+    """Episodes stacked: ``force`` (N, L, 1) float32 [N], ``count`` / ``phase`` labels (N, L) int64, and
+    ``segments`` (N, L) int64, the automatic segmentation of the measured force (the Stage-1 phases)."""
+
+    force: np.ndarray
+    count: np.ndarray
+    phase: np.ndarray
+    segments: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.force.shape[0])
+
+
+def make_pool(task: str, n: int, ticks: int, seed: int, attempts_per_5000=(2, 5), desc: str | None = None,
+              quiet: bool = True) -> Pool:
+    """`n` generated episodes of `ticks` 100 Hz ticks of `task` (generator seed `seed`), stacked as a :class:`Pool`.
+
+    `desc` labels a progress bar (drawn only when stderr is a terminal and not `quiet`).
+    """
+    if int(n) < 1:
+        raise ConfigError(f"make_pool: n = {n!r} episodes of {task!r}: expected at least 1 (no window to draw from)")
+    rng = np.random.default_rng(seed)
+    gcfg = GeneratorConfig(task=task, length_ticks=ticks, attempts_per_5000=tuple(attempts_per_5000))
+    xs, cs, ps, ss = [], [], [], []
+    for _ in progress(range(n), desc=desc, quiet=quiet or desc is None):
+        ep = generate_episode(gcfg, rng)
+        xs.append(ep.force_N)
+        cs.append(ep.labels["label_count"])
+        ps.append(ep.labels["label_phase"])
+        ss.append(segment_index(segment_phases(ep.force_N)))
+    return Pool(np.stack(xs)[..., None].astype(np.float32), np.stack(cs), np.stack(ps), np.stack(ss))
+
+
+def make_pools(cfg, quiet: bool = True) -> tuple[Pool, Pool]:
+    """(short, long) training pools of a :class:`~tacmamba.train_config.TrainConfig`: dense short windows
+    (Stage 1 and the first readout steps) and long windows of the evaluation's length."""
+    short = make_pool(cfg.task, cfg.n_short_episodes, cfg.short_window_ticks, SHORT_POOL_SEED,
+                      cfg.short_attempts_per_5000, desc="short training windows", quiet=quiet)
+    long = make_pool(cfg.task, cfg.n_train_episodes, cfg.window_ticks, LONG_POOL_SEED, cfg.train_attempts_per_5000,
+                     desc="long training windows", quiet=quiet)
+    return short, long
+
+
+def draw_indices(pool: Pool, batch: int, rng: np.random.Generator, what: str) -> np.ndarray:
+    """`batch` distinct episode indices of `pool`; a pool smaller than the batch is a named error."""
+    if batch > len(pool):
+        raise ConfigError(f"{what}: a batch of {batch} windows cannot be drawn from a pool of {len(pool)} episodes; "
+                          "generate more episodes (--episodes) or use a smaller batch")
+    return rng.choice(len(pool), batch, replace=False)
+
+
+def sample_batch(pool: Pool, idx: np.ndarray, rng: np.random.Generator, use_aug: bool):
+    """Windows `idx` of `pool`, augmented if `use_aug`: force (B, L, 1) float32 tensor [N] and count, phase,
+    segment labels (B, L) int64 arrays (the labels follow the augmentation's time warps)."""
+    x, c, p, s = pool.force[idx, :, 0], pool.count[idx], pool.phase[idx], pool.segments[idx]
+    if use_aug:
+        acfg = AugmentConfig()
+        out = [augment(x[k], {"c": c[k], "p": p[k], "s": s[k]}, rng, acfg) for k in range(len(idx))]
+        x = np.stack([o[0] for o in out])
+        c, p, s = (np.stack([o[1][k] for o in out]) for k in ("c", "p", "s"))
+    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))[..., None], c, p, s
