@@ -94,6 +94,52 @@ def _run_lerobot(args) -> int:
     return 0
 
 
+def _add_policy_server(sub) -> None:
+    p = sub.add_parser("policy-server", help="the openpi policy-server stand-in (echo policy), until Ctrl-C",
+                       description="Serve the openpi websocket protocol with an echo policy: metadata declaring "
+                                   "the tactile token, server_timing, GET /healthz, close 1011 on a policy error.")
+    p.add_argument("--port", type=bounded_int(0, 65535, "--port"), required=True, help="TCP port (0: any free one)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1; anything else exposes the unauthenticated stand-in)")
+    p.add_argument("--action-horizon", type=bounded_int(1, 1000, "--action-horizon"), default=10,
+                   help="actions per chunk (default 10)")
+    p.add_argument("--action-dim", type=bounded_int(1, 1000, "--action-dim"), default=8, help="(default 8)")
+    p.add_argument("--compute-ms", type=bounded_float(0.0, 10_000.0, "--compute-ms"), default=0.0,
+                   help="work per call, a stand-in for a VLA forward pass [ms] (default 0)")
+    p.add_argument("--state-dim", type=bounded_int(1, 1 << 16, "--state-dim"), default=16,
+                   help="tactile state length D it declares (default 16)")
+    p.add_argument("--token-width", type=bounded_int(1, 1 << 15, "--token-width"), default=2048,
+                   help="tactile token width W it declares (default 2048)")
+    p.add_argument("--no-tactile", action="store_true",
+                   help="declare no tactile input, like a stock openpi server")
+    add_quiet(p)
+    p.set_defaults(func=_run_policy_server)
+
+
+def _run_policy_server(args) -> int:
+    import threading
+
+    from vla_adapter.policy_server_standin import LOOPBACK_HOSTS, PolicyServerStandIn, TactileEchoPolicy
+
+    tactile = {} if args.no_tactile else {"state_dim": args.state_dim, "token_width": args.token_width}
+    policy = TactileEchoPolicy(action_horizon=args.action_horizon, action_dim=args.action_dim,
+                               compute_ms=args.compute_ms, **tactile)
+    server = PolicyServerStandIn(policy, host=args.host, port=args.port,
+                                 allow_remote=args.host not in LOOPBACK_HOSTS).start()
+    try:
+        print(f"serving {server.uri} (health: GET /healthz); "
+              + ("no tactile input declared" if args.no_tactile else
+                 f"tactile state {args.state_dim}, token 1 x {args.token_width}") + "; Ctrl-C stops", flush=True)
+        stop = threading.Event()
+        while not stop.wait(1.0):  # Ctrl-C interrupts the wait: the runner reports it (exit 130)
+            pass
+    finally:
+        server.stop()
+        if not args.quiet:
+            print(f"served {server.requests} requests, {server.policy_errors} policy errors", flush=True)
+    return 0
+
+
 def _add_stage2_moved(sub) -> None:
     # Stage 2 sits above the host adapter and has its own entry; the old spelling only says where it went.
     # prefix_chars without "-" lets every old flag through as a plain word, so any old command line gets here.
@@ -117,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     _add_demo(sub)
     _add_lerobot(sub)
+    _add_policy_server(sub)
     _add_stage2_moved(sub)
     add_monitor_parser(sub)
     return ap

@@ -28,11 +28,11 @@ from vla_adapter.device_standin import DeviceLoop, EncoderStepSource, WireReplay
 from vla_adapter.errors import VlaAdapterError
 from vla_adapter.frozen_encoder import load_frozen_encoder
 from vla_adapter.mailbox import MailboxConfig, StateMailbox
-from vla_adapter.openpi_adapter import TactileOpenpiClient
 from vla_adapter.policy_server_standin import PolicyServerStandIn, TactileEchoPolicy
 from vla_adapter.projector import ProjectorConfig, TactileProjector
 from vla_adapter.serial_link import LinkConfig, SerialLink
 from vla_adapter.slow_consumer import ConsumerTick, fast_path_report, run_consumer, ticks_as_dicts
+from vla_adapter.tactile_policy import TactilePolicyClient
 
 MAX_POLICY_STEPS = 10_000  # a demo of ~3 h at 1 Hz; the consumer log and the link's timing log grow with it
 SUMMARY_NAME = "closed_loop.json"
@@ -134,10 +134,11 @@ def _ms_since(t_ms: float, ref_ms: float | None) -> float | None:
     return None if ref_ms is None else t_ms - ref_ms
 
 
-def policy_step(client: TactileOpenpiClient, obs: dict) -> dict:
+def policy_step(client: TactilePolicyClient, obs: dict) -> dict:
     """One policy query: the ConsumerTick fields it measures, in ms (None where the read had no state)."""
     t0 = time.perf_counter()
-    _act, tac = client.infer(obs)
+    client.infer(obs)
+    tac = client.last_tactile
     total_ms = (time.perf_counter() - t0) * 1e3
     r = tac.read
     dev_ms = r.device_time_us * 1e-3 if (r.device_time_us is not None and r.state is not None) else None
@@ -190,7 +191,8 @@ def run_loop(cfg: DemoConfig, source, feature_dim: int, projector: TactileProjec
         device = PtyDevice(link_path=port_path)
         loop = DeviceLoop(device, source, cfg.device_rate_hz)
         link = SerialLink(LinkConfig(port=str(port_path)), mailbox)
-        server = PolicyServerStandIn(TactileEchoPolicy(compute_ms=cfg.policy_compute_ms))
+        server = PolicyServerStandIn(TactileEchoPolicy(compute_ms=cfg.policy_compute_ms, state_dim=feature_dim,
+                                                       token_width=cfg.embed_width))
         client = None
         try:
             link.start()
@@ -198,7 +200,7 @@ def run_loop(cfg: DemoConfig, source, feature_dim: int, projector: TactileProjec
                 raise VlaAdapterError(f"host could not open {port_path}: {link.last_error}")
             loop.start()
             server.start()
-            client = TactileOpenpiClient("127.0.0.1", server.port, mailbox, projector, feature_dim)
+            client = TactilePolicyClient("127.0.0.1", server.port, mailbox, projector, feature_dim)
             say(f"link:   {port_path} -> {device.slave_path} (pyserial), policy stand-in at {server.uri}")
             if not _wait_for_state(mailbox, 3.0):
                 raise VlaAdapterError(f"no state frame reached the mailbox within 3 s: {link.counters()}")

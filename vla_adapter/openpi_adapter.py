@@ -63,6 +63,17 @@ TACTILE_GENERATION_KEY = "observation/tactile_generation"
 TACTILE_KEYS = (TACTILE_STATE_KEY, TACTILE_TOKEN_KEY, TACTILE_MASK_KEY, TACTILE_SEQ_KEY, TACTILE_AGE_KEY,
                 TACTILE_GENERATION_KEY)
 
+# A server that feeds the token into its model says so in the metadata it sends after the handshake; a stock
+# openpi server sends none and silently drops the tactile keys, which a client can only learn from this entry.
+TACTILE_METADATA_KEY = "tactile"
+TACTILE_METADATA_VERSION = 1
+
+
+def tactile_metadata(state_dim: int, token_width: int, n_tokens: int = 1) -> dict:
+    """The server-metadata entry declaring tactile support: the keys read, h_t length D, token (n_tokens, W)."""
+    return {"version": TACTILE_METADATA_VERSION, "keys": list(TACTILE_KEYS), "state_dim": int(state_dim),
+            "token_width": int(token_width), "n_tokens": int(n_tokens)}
+
 
 @dataclass(frozen=True)
 class TactileObservation:
@@ -106,7 +117,9 @@ class TactileOpenpiClient:
     """openpi websocket client that adds the latest tactile state/token to every observation.
 
     ``infer(obs)`` reads the mailbox once, projects, merges the tactile keys into a copy of ``obs``
-    and calls ``WebsocketClientPolicy.infer``. Returns (action dict, TactileObservation).
+    and calls ``WebsocketClientPolicy.infer``. Returns (action dict, TactileObservation). This pair is not openpi's
+    policy interface: ``vla_adapter.tactile_policy.TactilePolicyClient`` is the ``BasePolicy`` form (bounded
+    retries, server-metadata check, api_key), the one to put under ``ActionChunkBroker``.
     """
 
     def __init__(self, host: str, port: int, mailbox: StateMailbox, projector: TactileProjector | None,

@@ -38,7 +38,7 @@ def test_tactile_keys_cross_the_websocket_intact():
             # no state yet: mask False, zero token, still the documented keys and shapes
             act, tac = client.infer(_droid_like_obs())
             assert act["actions"].shape == (10, 8)
-            assert act["tactile_mask"].tolist() == [False] and act["tactile_token_sum"] == 0.0
+            assert act["tactile_mask"].tolist() == [[False]] * 10 and act["tactile_token_sum"] == 0.0
             mb.publish(StateFrame.from_float(41, 123, 1, np.linspace(-1, 1, 32)))
             act, tac = client.infer(_droid_like_obs())
         finally:
@@ -46,7 +46,7 @@ def test_tactile_keys_cross_the_websocket_intact():
     seen = policy.seen[-1]
     for k in TACTILE_KEYS:
         assert k in seen and k in act["received_keys"]
-    assert act["tactile_seq"] == 41 and act["tactile_mask"].tolist() == [True]
+    assert act["tactile_seq"] == 41 and act["tactile_mask"].tolist() == [[True]] * 10
     assert seen[TACTILE_TOKEN_KEY].shape == (1, 2048) and seen[TACTILE_TOKEN_KEY].dtype == np.float32
     np.testing.assert_array_equal(seen[TACTILE_TOKEN_KEY], tac.entries[TACTILE_TOKEN_KEY])
     np.testing.assert_array_equal(seen[TACTILE_STATE_KEY], np.linspace(-1, 1, 32).astype(np.float16))
