@@ -4,7 +4,8 @@ them back with pyarrow, without the ``lerobot`` package (it needs Python >= 3.12
 Layout written (``codebase_version`` "v3.0")::
 
     <root>/meta/info.json                              schema: fps, features, path templates, totals
-    <root>/meta/stats.json                             per-feature min/max/mean/std/count over all frames
+    <root>/meta/stats.json                             per feature (default columns too): min/max/mean/std/
+                                                       count and quantiles q01/q10/q50/q90/q99, all frames
     <root>/meta/tasks.parquet                          task string (pandas index) -> task_index
     <root>/meta/episodes/chunk-000/file-000.parquet    one row per episode: length, tasks, row range,
                                                        data file it lives in, per-episode stats/<f>/<s>
@@ -50,6 +51,9 @@ DEFAULT_FEATURES = {
     "index": {"dtype": "int64", "shape": [1], "names": None},
     "task_index": {"dtype": "int64", "shape": [1], "names": None},
 }
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
+QUANTILE_NAMES = ("q01", "q10", "q50", "q90", "q99")
+STAT_NAMES = ("min", "max", "mean", "std", "count", *QUANTILE_NAMES)  # in meta/stats.json for every feature
 _ARROW = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64(), "bool": pa.bool_()}
 _NUMPY = {"float32": np.float32, "float64": np.float64, "int64": np.int64, "bool": np.bool_}
 
@@ -138,9 +142,14 @@ def _column(arr: np.ndarray, spec: dict) -> pa.Array:
 
 
 def _stats(arr: np.ndarray) -> dict[str, list]:
+    """Per-dimension statistics of frames (T, *shape): min, max, mean, std, count and the quantiles LeRobot's
+    QUANTILES normalisation (pi0 / pi0.5) reads, q01 q10 q50 q90 q99 (numpy's linear interpolation)."""
     a = np.asarray(arr, np.float64).reshape(len(arr), -1)
-    return {"min": a.min(0).tolist(), "max": a.max(0).tolist(), "mean": a.mean(0).tolist(),
-            "std": a.std(0).tolist(), "count": [int(len(a))]}
+    out = {"min": a.min(0).tolist(), "max": a.max(0).tolist(), "mean": a.mean(0).tolist(),
+           "std": a.std(0).tolist(), "count": [int(len(a))]}
+    for name, q in zip(QUANTILE_NAMES, np.quantile(a, QUANTILES, axis=0)):
+        out[name] = q.tolist()
+    return out
 
 
 def _tasks_table(tasks: list[str]) -> pa.Table:
@@ -175,8 +184,8 @@ def export_lerobot_v3(root: str | os.PathLike, episodes: list[Episode], config: 
     feats = _features_of(episodes)
     with staged_output_dir(root, EXPORT_COMMAND, overwrite=overwrite, inputs=inputs,
                            manifest_extra={"format": f"LeRobot {CODEBASE_VERSION}"}) as stage:
-        ep_rows, total_frames = _write_data_files(stage, episodes, feats, cfg)
-        _write_meta(stage, episodes, feats, ep_rows, total_frames, cfg)
+        ep_rows, defaults = _write_data_files(stage, episodes, feats, cfg)
+        _write_meta(stage, episodes, feats, ep_rows, defaults, cfg)
     return root
 
 
@@ -184,24 +193,29 @@ def _task_index(episodes: list[Episode]) -> dict[str, int]:
     return {t: i for i, t in enumerate(dict.fromkeys(ep.task for ep in episodes))}
 
 
-def _frame_table(ep: Episode, ep_i: int, first_index: int, task_i: int, feats: dict, fps: int) -> pa.Table:
-    """The episode's frames plus LeRobot's default columns (timestamp [s] at `fps`, indices)."""
-    n = len(next(iter(ep.frames.values())))
+def _default_columns(n: int, ep_i: int, first_index: int, task_i: int, fps: int) -> dict[str, np.ndarray]:
+    """LeRobot's default columns of an n-frame episode: timestamp (n,) float32 [s] at `fps`, indices (n,) int64."""
+    return {"timestamp": np.arange(n, dtype=np.float32) / np.float32(fps),
+            "frame_index": np.arange(n, dtype=np.int64),
+            "episode_index": np.full(n, ep_i, np.int64),
+            "index": np.arange(first_index, first_index + n, dtype=np.int64),
+            "task_index": np.full(n, task_i, np.int64)}
+
+
+def _frame_table(ep: Episode, defaults: dict[str, np.ndarray], feats: dict) -> pa.Table:
+    """The episode's frames plus its default columns."""
     cols = {k: _column(ep.frames[k], feats[k]) for k in feats}
-    cols["timestamp"] = pa.array(np.arange(n, dtype=np.float32) / np.float32(fps), pa.float32())
-    cols["frame_index"] = pa.array(np.arange(n), pa.int64())
-    cols["episode_index"] = pa.array(np.full(n, ep_i), pa.int64())
-    cols["index"] = pa.array(np.arange(first_index, first_index + n), pa.int64())
-    cols["task_index"] = pa.array(np.full(n, task_i), pa.int64())
+    cols.update({k: _column(v, DEFAULT_FEATURES[k]) for k, v in defaults.items()})
     return pa.table(cols)
 
 
-def _write_data_files(stage: Path, episodes: list[Episode], feats: dict, cfg: ExportConfig) -> tuple[list, int]:
-    """Frames of many episodes per data file, rolled over at the size limit; returns (episode rows, frames)."""
+def _write_data_files(stage: Path, episodes: list[Episode], feats: dict, cfg: ExportConfig) -> tuple[list, dict]:
+    """Frames of many episodes per data file, rolled over at the size limit; returns (episode rows, the default
+    columns over all frames)."""
     task_index = _task_index(episodes)
     limit = cfg.data_files_size_in_mb * 1e6
     chunk, file_i, pending, pending_bytes = 0, 0, [], 0
-    ep_rows, global_index = [], 0
+    ep_rows, global_index, all_defaults = [], 0, []
 
     def flush() -> None:
         nonlocal chunk, file_i, pending, pending_bytes
@@ -216,34 +230,39 @@ def _write_data_files(stage: Path, episodes: list[Episode], feats: dict, cfg: Ex
             chunk, file_i = chunk + 1, 0
 
     for ep_i, ep in enumerate(episodes):
-        table = _frame_table(ep, ep_i, global_index, task_index[ep.task], feats, cfg.fps)
-        n = len(table)
+        n = len(next(iter(ep.frames.values())))
+        defaults = _default_columns(n, ep_i, global_index, task_index[ep.task], cfg.fps)
+        table = _frame_table(ep, defaults, feats)
         if pending and pending_bytes + table.nbytes > limit:
             flush()
         row = {"episode_index": ep_i, "tasks": [ep.task], "length": n,
                "data/chunk_index": chunk, "data/file_index": file_i,
                "dataset_from_index": global_index, "dataset_to_index": global_index + n,
                "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
-        for k in feats:
-            for s, v in _stats(ep.frames[k]).items():
-                row[f"stats/{k}/{s}"] = v
+        for k, frames in {**{k: ep.frames[k] for k in feats}, **defaults}.items():
+            for stat, v in _stats(frames).items():
+                row[f"stats/{k}/{stat}"] = v
         ep_rows.append(row)
+        all_defaults.append(defaults)
         pending.append(table)
         pending_bytes += table.nbytes
         global_index += n
     flush()
-    return ep_rows, global_index
+    return ep_rows, {k: np.concatenate([d[k] for d in all_defaults]) for k in DEFAULT_FEATURES}
 
 
-def _write_meta(stage: Path, episodes: list[Episode], feats: dict, ep_rows: list, total_frames: int,
+def _write_meta(stage: Path, episodes: list[Episode], feats: dict, ep_rows: list, defaults: dict,
                 cfg: ExportConfig) -> None:
-    """meta/episodes, meta/tasks.parquet, meta/stats.json and meta/info.json."""
+    """meta/episodes, meta/tasks.parquet, meta/stats.json (every feature, default columns too) and
+    meta/info.json."""
+    total_frames = len(defaults["index"])
     ep_path = stage / EPISODES_PATH.format(chunk_index=0, file_index=0)
     ep_path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(pa.Table.from_pylist(ep_rows), ep_path)
     tasks = list(_task_index(episodes))
     pq.write_table(_tasks_table(tasks), stage / "meta" / "tasks.parquet")
     stats = {k: _stats(np.concatenate([np.asarray(ep.frames[k]) for ep in episodes])) for k in feats}
+    stats.update({k: _stats(v) for k, v in defaults.items()})
     atomic_write_json(stage / "meta" / "stats.json", stats)
     info = {
         "codebase_version": CODEBASE_VERSION,

@@ -95,8 +95,7 @@ class TactilePolicyClient(base_policy.BasePolicy):
             text = f"policy server {self.uri}: " + "; ".join(problems)
             if require_tactile:
                 self.close()
-                raise PolicyServerError(text + " (pass require_tactile=False / --allow-untactile-server to only "
-                                               "warn)")
+                raise PolicyServerError(text + " (require_tactile=False turns this into a warning)")
             self.metadata_warnings.append(text)
             warnings.warn(text, TactileMetadataWarning, stacklevel=2)
 

@@ -122,3 +122,22 @@ def test_reader_names_a_missing_column(tmp_path):
     pq.write_table(table.drop(["observation.tactile_valid"]), path)
     with pytest.raises(LeRobotExportError, match=r"lack feature columns \['observation.tactile_valid'\]"):
         read_lerobot_v3(root)
+
+
+def test_stats_hold_quantiles_for_every_numeric_feature(tmp_path):
+    from vla_adapter.lerobot_export import DEFAULT_FEATURES, STAT_NAMES
+
+    eps = _episodes(3)
+    root = export_lerobot_v3(tmp_path / "ds", eps, ExportConfig(fps=100))
+    stats = json.loads((root / "meta/stats.json").read_text())
+    assert set(stats) == set(eps[0].frames) | set(DEFAULT_FEATURES)
+    for name, s in stats.items():
+        assert set(s) == set(STAT_NAMES), name
+        q = np.array([s[k] for k in ("min", "q01", "q10", "q50", "q90", "q99", "max")])
+        assert np.all(np.diff(q, axis=0) >= 0), name  # quantiles ordered between min and max
+    cat = np.concatenate([e.frames["observation.tactile_state"] for e in eps])
+    np.testing.assert_allclose(stats["observation.tactile_state"]["q50"], np.median(cat, 0), rtol=1e-6)
+    assert stats["index"]["q50"] == [89.5] and stats["frame_index"]["max"] == [69]
+    assert stats["timestamp"]["count"] == [180]
+    per_episode = pq.read_table(root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
+    assert per_episode[1]["stats/frame_index/q99"] == pytest.approx([np.quantile(np.arange(60), 0.99)])
