@@ -1,12 +1,13 @@
 """Benchmark: end-to-end `fem report` time against the 120 s target, and factor-once vs re-factorising.
 
-Writes reports/fem/benchmark.json. Run: `.venv/bin/python benchmarks/fem_report.py`.
+Writes reports/fem/benchmark.json (or --out). Run: `.venv/bin/python benchmarks/fem_report.py`.
 Wall time on a shared machine depends on its load, so the load average and the process CPU time
 (self + children, which includes the mesher child) are recorded beside it.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import resource
@@ -29,11 +30,16 @@ def _cpu_s() -> float:
 
 def main() -> int:
     from fem.report import run_report
+    from tacbase.atomic_output import atomic_write_json
+
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", default=str(ROOT / "reports" / "fem" / "benchmark.json"), help="JSON to write")
+    args = ap.parse_args()
 
     load_before = os.getloadavg()
     cpu0, t0 = _cpu_s(), time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        s = run_report(None, Path(tmp), progress=True)
+        s = run_report(None, Path(tmp) / "report", progress=True)
     wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
     t = s["timings_s"]
     per_factor = t["study_factorisation"] / max(t["study_n_factorisations"], 1)
@@ -55,11 +61,7 @@ def main() -> int:
         "note": "every load case re-uses a cached factorisation; re-factorising per load would cost "
                 "factor_to_solve_ratio times more per case",
     }
-    dest = ROOT / "reports" / "fem" / "benchmark.json"
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, dest)
+    atomic_write_json(args.out, out)
     print(json.dumps({k: out[k] for k in ("wall_s", "cpu_s_self_and_children", "meets_target",
                                           "factor_to_solve_ratio")}, indent=1))
     return 0

@@ -139,6 +139,7 @@ class ElasticModel:
 
     # ------------------------------------------------------------------ geometry helpers
     def patch_facets(self, name: str) -> np.ndarray:
+        """Boundary-facet indices (n,) int of patch `name` on the tet mesh; PatchError if it is not there."""
         try:
             return self.patched.mesh.boundaries[name]
         except (KeyError, TypeError):
@@ -150,6 +151,7 @@ class ElasticModel:
         return np.sort(self.basis_s.get_dofs(self.patch_facets(name)).flatten())
 
     def patch_dofs(self, names) -> np.ndarray:
+        """Sorted vector displacement dofs (n,) int of the patch(es) `names` (a name or a list of names)."""
         if isinstance(names, str):
             names = [names]
         if not names:
@@ -157,6 +159,7 @@ class ElasticModel:
         return np.unique(np.concatenate([self.vec_of_scalar[self.patch_scalar_nodes(n)].ravel() for n in names]))
 
     def patch_area_mm2(self, name: str) -> float:
+        """Area of patch `name` on the tet mesh, mm^2."""
         return float(self.patched.patch_area_mm2[name])
 
     def patch_normal(self, name: str) -> np.ndarray:
@@ -241,6 +244,7 @@ class ElasticModel:
         return self._lu_cache[key]
 
     def clear_factorisations(self) -> None:
+        """Drop the cached factorisations (memory: one sparse LU per constrained-dof set)."""
         self._lu_cache.clear()
 
     # ------------------------------------------------------------------ post-processing

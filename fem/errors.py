@@ -1,5 +1,4 @@
-"""Error types of the FEM stage; the CLI turns each into ``error: ...`` and exit code 2."""
-
+"""Error types of the FEM stage; the CLI prints each as one ``error: ...`` line, exit code 3."""
 
 from tacbase.errors import ToolkitError
 
@@ -10,6 +9,10 @@ class FemError(ToolkitError):
 
 class GeometryError(FemError):
     """The input surface cannot be meshed (not watertight, not a volume, unreadable file)."""
+
+
+class ContractError(FemError):
+    """A CAD directory written under another CAD->FEM contract version (or before versions existed)."""
 
 
 class PatchError(FemError):
@@ -24,12 +27,20 @@ class ConfigError(FemError):
     """A configuration value is outside its allowed range."""
 
 
+class SizeLimitError(ConfigError):
+    """A mesh (or grid) the settings ask for would exceed a documented size limit; checked before allocating."""
+
+
 class MesherError(FemError):
     """The tetrahedral mesher failed, crashed or produced an unusable mesh."""
 
 
 class MesherTimeoutError(MesherError):
-    """The mesher child process exceeded its hard time limit and was killed."""
+    """The mesher child process exceeded its hard time limit and was killed (``pid``: the child's)."""
+
+    def __init__(self, message: str, pid: int | None = None):
+        super().__init__(message)
+        self.pid = pid
 
 
 class SolverError(FemError):

@@ -12,6 +12,8 @@ import matplotlib.tri as mtri  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
+from tacbase.atomic_output import atomic_write_with  # noqa: E402
+
 from .boundary_patches import boundary_facet_geometry  # noqa: E402
 from .load_study import StudyResult  # noqa: E402
 
@@ -19,10 +21,8 @@ _COLORS = {"fingertip": "tab:red", "fingerpad": "tab:green"}
 
 
 def _save(fig, path: Path) -> None:
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
+    atomic_write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
     plt.close(fig)
-    tmp.replace(path)
 
 
 def pressure_load(result: StudyResult, path: Path) -> None:

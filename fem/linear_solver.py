@@ -25,6 +25,7 @@ SOLVERS = ("auto", "pardiso", "superlu")
 
 
 def available_solver(choice: str = "auto") -> str:
+    """The solver `choice` resolves to (``pardiso`` or ``superlu``); SolverError if unknown or not installed."""
     if choice not in SOLVERS:
         raise SolverError(f"linear solver {choice!r}; choose one of {SOLVERS}")
     if choice == "auto":
@@ -56,6 +57,7 @@ class Factorisation:
                               "(is the body supported against rigid motion?)") from exc
 
     def solve(self, b: np.ndarray) -> np.ndarray:
+        """x with A x = b for b (n,) or (n, k); SolverError on non-finite values."""
         if self.backend == "pardiso":
             x = self._ps.solve(self._A, np.ascontiguousarray(b))
         else:

@@ -16,7 +16,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from tqdm import tqdm
+
+from fingertip_cad.fem_contract import LOAD_PATCHES, PANEL_PATCHES, SENSOR_PATCH, SUPPORT_PATCHES
+from tacbase.progress import progress as progress_bar
 
 from .boundary_patches import PatchedMesh, transfer_patches
 from .elastic_model import ElasticModel
@@ -27,7 +29,7 @@ from .sensor_pressure import SensorFace, weighted_percentile
 from .surface_model import SurfaceModel
 from .tet_mesher import LocalRefinement, MeshSettings, TetMesh, tetrahedralize
 
-LOAD_MODES = ("fingertip", "fingerpad")
+LOAD_MODES = LOAD_PATCHES  # the load cases are the contract's load patches
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,8 @@ class StudyConfig:
         formulation: ``auto``, ``P2`` or ``P2P1``.
         solver: ``auto``, ``pardiso`` or ``superlu``.
         mesh_timeout_s: hard limit for the mesher child process in s.
+        mesh_envelope_rel: fTetWild surface envelope relative to the bounding-box diagonal; 1e-3 (the report)
+            keeps the tet surface within ~0.03 mm of the CAD, 3e-3 meshes the fingertip ~4x faster (sweeps, tests).
     """
 
     material: str | Material = "tpu_95a"
@@ -54,13 +58,14 @@ class StudyConfig:
     sensor_edge_length_mm: float | None = 0.5
     max_load_N: float = 10.0
     n_steps: int = 11
-    support_patches: tuple[str, ...] = ("clamp_support",)
-    panel_patches: tuple[str, ...] = ("panel_left", "panel_right")
-    sensor_patch: str = "sensor_face"
+    support_patches: tuple[str, ...] = SUPPORT_PATCHES
+    panel_patches: tuple[str, ...] = PANEL_PATCHES
+    sensor_patch: str = SENSOR_PATCH
     report_contact: str = "unilateral"
     formulation: str = "auto"
     solver: str = "auto"
     mesh_timeout_s: float = 180.0
+    mesh_envelope_rel: float = 1e-3
 
     def __post_init__(self) -> None:
         if isinstance(self.material, str) and self.material not in PRESETS:
@@ -72,17 +77,20 @@ class StudyConfig:
         if self.report_contact not in CONTACT_MODES:
             raise ConfigError(f"StudyConfig.report_contact = {self.report_contact!r}; choose one of "
                               f"{CONTACT_MODES}")
-        MeshSettings(edge_length_mm=self.edge_length_mm, timeout_s=self.mesh_timeout_s)  # validates both
+        MeshSettings(edge_length_mm=self.edge_length_mm, timeout_s=self.mesh_timeout_s,
+                     envelope_rel=self.mesh_envelope_rel)  # validates all three
         if self.sensor_edge_length_mm is not None and not self.sensor_edge_length_mm > 0:
             raise ConfigError(f"StudyConfig.sensor_edge_length_mm = {self.sensor_edge_length_mm!r}; need > 0 mm "
                               "or None")
 
     @property
     def material_obj(self) -> Material:
+        """The :class:`Material` the study uses (the preset resolved)."""
         return material_preset(self.material) if isinstance(self.material, str) else self.material
 
     @property
     def loads_N(self) -> np.ndarray:
+        """(n_steps,) applied loads in N, 0 to max_load_N inclusive."""
         return np.linspace(0.0, self.max_load_N, int(self.n_steps))
 
 
@@ -144,7 +152,8 @@ def mesh_settings(surface: SurfaceModel, cfg: StudyConfig) -> MeshSettings:
         radius = float(np.linalg.norm(tm.vertices[tm.faces[f]].reshape(-1, 3) - centre, axis=1).max())
         refinement = LocalRefinement(tuple(float(c) for c in centre), 1.2 * radius,
                                      min(cfg.sensor_edge_length_mm, cfg.edge_length_mm))
-    return MeshSettings(edge_length_mm=cfg.edge_length_mm, timeout_s=cfg.mesh_timeout_s, refinement=refinement)
+    return MeshSettings(edge_length_mm=cfg.edge_length_mm, timeout_s=cfg.mesh_timeout_s,
+                        envelope_rel=cfg.mesh_envelope_rel, refinement=refinement)
 
 
 def build_model(surface: SurfaceModel, cfg: StudyConfig, tet: TetMesh | None = None,
@@ -183,7 +192,7 @@ def run_study(surface: SurfaceModel, cfg: StudyConfig | None = None, progress: b
     fields: dict[tuple[str, str, float], dict[str, np.ndarray]] = {}
     cases = [(lm, cm) for lm in load_modes for cm in contact_modes]
     loads = np.asarray(cfg.loads_N if loads_N is None else loads_N, dtype=float)
-    bar = tqdm(total=len(cases) * len(loads), desc="fem load cases", unit="case", disable=not progress)
+    bar = progress_bar(total=len(cases) * len(loads), desc="fem load cases", unit="case", quiet=not progress)
     unit_loads = {lm: model.traction_load(lm, 1.0) for lm in load_modes}
     for lm, cm in cases:
         s = ModeSeries()

@@ -57,17 +57,21 @@ class Material:
 
     @property
     def lame_lambda_MPa(self) -> float:
+        """Lame lambda = E nu / ((1 + nu)(1 - 2 nu)), MPa."""
         return self.E_MPa * self.nu / ((1.0 + self.nu) * (1.0 - 2.0 * self.nu))
 
     @property
     def shear_modulus_MPa(self) -> float:
+        """Shear modulus mu = E / (2 (1 + nu)), MPa."""
         return self.E_MPa / (2.0 * (1.0 + self.nu))
 
     @property
     def needs_mixed_formulation(self) -> bool:
+        """True when nu >= MIXED_FORMULATION_NU: displacement-only P2 would lock, use Taylor-Hood P2/P1."""
         return self.nu >= MIXED_FORMULATION_NU
 
     def with_modulus(self, E_MPa: float) -> Material:
+        """The same material with Young's modulus `E_MPa` (MPa)."""
         return Material(self.name, E_MPa, self.nu, self.source)
 
 

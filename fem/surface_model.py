@@ -1,5 +1,7 @@
-"""The watertight boundary surface of a solid plus its named patches (the CAD -> FEM contract).
+"""The watertight boundary surface of a solid plus its named patches, read from a CAD build directory.
 
+The CAD -> FEM contract (file names, patch names and roles, version) is :mod:`fingertip_cad.fem_contract`;
+:func:`load_cad_directory` checks the version recorded in the build's ``summary.json`` first.
 ``contact_body_patches.json`` maps patch name -> list of triangle indices of ``contact_body.stl``.
 STL stores every triangle with its own three vertices, so the mesh is loaded with
 ``process=False`` (which keeps the triangle order the patch indices refer to) and vertices are then
@@ -16,10 +18,20 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .errors import GeometryError, PatchError
+from fingertip_cad.fem_contract import (
+    FEM_REQUIRED_PATCHES,
+    MESH_FILE,
+    PATCHES_FILE,
+    SUMMARY_FILE,
+    contract_version_problem,
+)
 
-# patches the fingertip study needs; the clamp/panel support patches are optional extras.
-REQUIRED_PATCHES = ("fingertip", "fingerpad", "sensor_face")
+from .errors import ContractError, GeometryError, PatchError
+
+# the patches the fingertip study needs (the contract's; the clamp/panel patches are optional extras)
+REQUIRED_PATCHES = FEM_REQUIRED_PATCHES
+# a contact-body STL is ~0.2 MB; a file far beyond this is not one (and would be read whole into memory)
+MAX_SURFACE_FILE_BYTES = 200 << 20
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,9 +52,16 @@ class SurfaceModel:
 
     @property
     def trimesh(self) -> trimesh.Trimesh:
+        """The surface as a (new, unprocessed) trimesh in mm; face order kept."""
         return trimesh.Trimesh(self.vertices_mm, self.faces, process=False)
 
+    @property
+    def volume_mm3(self) -> float:
+        """Enclosed volume in mm^3 (> 0 for a validated surface)."""
+        return float(self.trimesh.volume)
+
     def patch_area_mm2(self, name: str) -> float:
+        """Area of patch `name` in mm^2."""
         return float(self.trimesh.area_faces[self.patches[name]].sum())
 
 
@@ -99,20 +118,53 @@ def validated_surface(
                         checked, source)
 
 
+def check_cad_contract(cad_dir: str | Path) -> dict:
+    """Read ``cad_dir/summary.json`` and check its CAD->FEM contract version; returns the parsed summary.
+
+    Raises:
+        ContractError: no summary, an unreadable one, no contract version (an older build) or another version.
+    """
+    path = Path(cad_dir) / SUMMARY_FILE
+    if not path.is_file():
+        raise ContractError(f"{path}: file not found; {cad_dir} is not a `python -m fingertip_cad build` output "
+                            "(rebuild the CAD with `python -m fingertip_cad build --out DIR`)")
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ContractError(f"{path}: not a CAD summary ({exc}); rebuild the CAD with "
+                            "`python -m fingertip_cad build`") from None
+    problem = contract_version_problem(summary)
+    if problem:
+        raise ContractError(f"{path}: {problem}")
+    return summary
+
+
 def load_cad_directory(cad_dir: str | Path, required: tuple[str, ...] = REQUIRED_PATCHES) -> SurfaceModel:
-    """Load ``contact_body.stl`` and ``contact_body_patches.json`` written by ``fingertip_cad build``."""
+    """Load ``contact_body.stl`` and ``contact_body_patches.json`` written by ``fingertip_cad build``.
+
+    The contract version in ``summary.json`` is checked first (:func:`check_cad_contract`). Returns the
+    surface in mm with its patches (face indices into the STL's triangle order).
+    """
     cad_dir = Path(cad_dir)
-    stl = cad_dir / "contact_body.stl"
-    pj = cad_dir / "contact_body_patches.json"
+    if not cad_dir.is_dir():
+        raise GeometryError(f"--cad {cad_dir}: not a directory (expected output of `python -m fingertip_cad build`)")
+    check_cad_contract(cad_dir)
+    stl = cad_dir / MESH_FILE
+    pj = cad_dir / PATCHES_FILE
     for f in (stl, pj):
         if not f.is_file():
             raise GeometryError(f"{f}: file not found (expected output of `python -m fingertip_cad build`)")
+        if f.stat().st_size > MAX_SURFACE_FILE_BYTES:
+            raise GeometryError(f"{f}: {f.stat().st_size} bytes exceeds the {MAX_SURFACE_FILE_BYTES} byte limit "
+                                "of a contact-body file")
     try:
         mesh = trimesh.load_mesh(stl, process=False)
     except Exception as exc:  # trimesh raises many types on corrupt files
         raise GeometryError(f"{stl}: cannot read STL: {exc}") from exc
     try:
-        raw = json.loads(pj.read_text())
+        raw = json.loads(pj.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise PatchError(f"{pj}: not UTF-8 text (byte {exc.start})") from None
     except json.JSONDecodeError as exc:
         raise PatchError(f"{pj}: invalid JSON at line {exc.lineno}: {exc.msg}") from exc
     if not isinstance(raw, dict):

@@ -30,10 +30,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError, MesherError, MesherTimeoutError
+from .errors import ConfigError, MesherError, MesherTimeoutError, SizeLimitError
 from .tet_quality import radius_ratio, signed_volumes
 
 BACKENDS = ("ftetwild", "tetgen", "gmsh")
+
+# Size limits, checked before a child is started. The tet count is estimated as volume / (volume of a regular
+# tet of the target edge), which matched fTetWild's count to 1% on the default body (10 941 estimated, 10 956
+# made at 1.5 mm with 0.5 mm at the sensor). A P2 tet adds ~4.7 dofs, so 100 000 tets is ~0.5 M dofs, about
+# what a sparse direct factorisation of 3-D elasticity handles in a few GB.
+MAX_ESTIMATED_TETS = 100_000
+MAX_SIZING_GRID_POINTS = 2_000_000  # fTetWild background grid of a LocalRefinement
+# the spawned child must say it started within this long (interpreter start and numpy import, under load)
+CHILD_START_TIMEOUT_S = 120.0
 
 
 @dataclass(frozen=True)
@@ -119,11 +128,56 @@ class TetMesh:
 
     @property
     def min_quality(self) -> float:
+        """Smallest radius ratio of the mesh, in (0, 1]."""
         return float(self.quality.min())
 
     @property
     def volume_mm3(self) -> float:
+        """Total tet volume, mm^3."""
         return float(signed_volumes(self.points_mm, self.tets).sum())
+
+
+def enclosed_volume_mm3(vertices_mm: np.ndarray, faces: np.ndarray) -> float:
+    """Volume (mm^3) enclosed by a closed, outward-oriented triangle surface (V,3) mm / (F,3) int."""
+    v = np.asarray(vertices_mm, float)[np.asarray(faces)]
+    return float(abs(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum()) / 6.0)
+
+
+def estimated_tets(volume_mm3: float, settings: MeshSettings) -> float:
+    """Tets a mesh of `settings` needs for `volume_mm3`: volume over the regular-tet volume h^3 / (6 sqrt 2),
+    with the refinement ball (clipped to the body) at its finer size."""
+    def per_mm3(h: float) -> float:
+        """Regular tets of edge h (mm) per mm^3."""
+        return 6.0 * np.sqrt(2.0) / h**3
+
+    n = volume_mm3 * per_mm3(settings.edge_length_mm)
+    r = settings.refinement
+    if r is not None and r.edge_length_mm < settings.edge_length_mm:
+        ball = min(4.0 / 3.0 * np.pi * r.radius_mm**3, volume_mm3)
+        n += ball * (per_mm3(r.edge_length_mm) - per_mm3(settings.edge_length_mm))
+    return float(n)
+
+
+def check_mesh_size(vertices_mm: np.ndarray, faces: np.ndarray, settings: MeshSettings) -> None:
+    """Raise :class:`SizeLimitError` before meshing if `settings` would exceed :data:`MAX_ESTIMATED_TETS`
+    tets or :data:`MAX_SIZING_GRID_POINTS` sizing-grid points on this surface."""
+    vertices_mm = np.asarray(vertices_mm, float)
+    n = estimated_tets(enclosed_volume_mm3(vertices_mm, faces), settings)
+    if n > MAX_ESTIMATED_TETS:
+        raise SizeLimitError(
+            f"edge length {settings.edge_length_mm:g} mm"
+            + (f" ({settings.refinement.edge_length_mm:g} mm near the sensor)" if settings.refinement else "")
+            + f" needs about {n:,.0f} tets, more than the limit of {MAX_ESTIMATED_TETS:,} "
+            "(fem.tet_mesher.MAX_ESTIMATED_TETS, set by the memory of a direct solve); use a larger edge length")
+    if settings.refinement is not None:
+        span = vertices_mm.max(axis=0) - vertices_mm.min(axis=0)
+        step = max(0.5 * settings.refinement.radius_mm, 1e-3)
+        points = float(np.prod(np.ceil(1.1 * span / step) + 2))
+        if points > MAX_SIZING_GRID_POINTS:
+            raise SizeLimitError(
+                f"refinement radius {settings.refinement.radius_mm:g} mm over a {span.max():g} mm body needs a "
+                f"sizing grid of {points:,.0f} points, more than the limit of {MAX_SIZING_GRID_POINTS:,}; use a "
+                "larger radius")
 
 
 # ---------------------------------------------------------------- backends (run in the child)
@@ -252,6 +306,7 @@ def _child_entry(conn, fn: Callable, args: tuple) -> None:
     scratch = tempfile.mkdtemp(prefix="fem_mesher_")
     os.chdir(scratch)
     try:
+        conn.send(("started", os.getpid()))  # the parent's work deadline starts now, not at spawn
         result = fn(*args)
         conn.send(("ok", result))
     except BaseException as exc:  # report anything, including MesherError, to the parent
@@ -262,7 +317,12 @@ def _child_entry(conn, fn: Callable, args: tuple) -> None:
 
 
 class _Child:
-    """A spawned child computing ``fn(*args)`` with a wall-clock deadline."""
+    """A spawned child computing ``fn(*args)`` with a wall-clock deadline.
+
+    The deadline of `timeout_s` seconds starts when the child reports that it is running, so a slow interpreter
+    start on a loaded machine is not counted against the work; the start itself has
+    :data:`CHILD_START_TIMEOUT_S`.
+    """
 
     def __init__(self, fn: Callable, args: tuple, timeout_s: float, what: str):
         ctx = mp.get_context("spawn")
@@ -270,29 +330,43 @@ class _Child:
         self.proc = ctx.Process(target=_child_entry, args=(child, fn, args), daemon=True)
         self.proc.start()
         child.close()
-        self.deadline = time.monotonic() + timeout_s
+        self.deadline = time.monotonic() + CHILD_START_TIMEOUT_S
+        self.started = False
         self.timeout_s, self.what = timeout_s, what
 
-    def result(self):
+    def _message(self):
+        """The child's next message, or None when the current deadline passed first."""
         proc, parent = self.proc, self.parent
+        while True:
+            remaining = self.deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            if parent.poll(min(remaining, 0.2)):
+                try:
+                    return parent.recv()
+                except EOFError:
+                    return "error", "child closed the pipe without a result"
+            if not proc.is_alive() and not parent.poll(0):
+                raise MesherError(f"{self.what} child process died with exit code {proc.exitcode} "
+                                  "before returning a mesh (native crash?)")
+
+    def result(self):
         try:
             while True:
-                remaining = self.deadline - time.monotonic()
-                if remaining <= 0:
+                msg = self._message()
+                if msg is None:
+                    if not self.started:
+                        raise MesherError(f"{self.what} child process did not start within "
+                                          f"{CHILD_START_TIMEOUT_S:g} s (machine overloaded?)")
                     raise MesherTimeoutError(
                         f"{self.what} did not finish within the hard limit of {self.timeout_s:g} s; the child "
-                        f"process (pid {proc.pid}) was killed. Try a larger edge length, a different backend, "
-                        "or a cleaner input surface."
-                    )
-                if parent.poll(min(remaining, 0.2)):
-                    try:
-                        status, payload = parent.recv()
-                    except EOFError:
-                        status, payload = "error", "child closed the pipe without a result"
+                        f"process (pid {self.proc.pid}) was killed. Try a larger edge length, a different backend, "
+                        "or a cleaner input surface.", pid=self.proc.pid)
+                status, payload = msg
+                if status != "started":
                     break
-                if not proc.is_alive() and not parent.poll(0):
-                    raise MesherError(f"{self.what} child process died with exit code {proc.exitcode} "
-                                      "before returning a mesh (native crash?)")
+                self.started = True
+                self.deadline = time.monotonic() + self.timeout_s
         finally:
             self.kill()
         if status != "ok":
@@ -358,10 +432,13 @@ def tetrahedralize_many(vertices_mm: np.ndarray, faces: np.ndarray, settings: li
 
     The meshers are single-threaded by default, so concurrent children use the machine's cores
     (a mesh-convergence study needs three sizes). Every child has its own hard time limit; on any
-    error all remaining children are killed.
+    error all remaining children are killed. Each size is checked against the limits
+    (:func:`check_mesh_size`) before any child starts. Returns one :class:`TetMesh` per settings entry.
     """
     t0 = time.perf_counter()
     v, f = np.asarray(vertices_mm, float), np.asarray(faces)
+    for s in settings:
+        check_mesh_size(v, f, s)
     children = [_Child(_mesh_in_child, (v, f, s), s.timeout_s, f"tet mesher '{s.backend}'") for s in settings]
     out = []
     try:

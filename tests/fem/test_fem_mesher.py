@@ -2,7 +2,7 @@
 
 import os
 import signal
-import time
+import threading
 
 import numpy as np
 import pytest
@@ -15,18 +15,11 @@ from fem.tet_quality import radius_ratio, signed_volumes
 
 def _hang_ignoring_sigterm():
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    while True:
-        time.sleep(0.05)
+    threading.Event().wait()  # blocks forever, like a native loop that never returns
 
 
 def _raise_value_error():
     raise ValueError("bad surface at triangle 7")
-
-
-def _write_pid_then_hang(path):
-    with open(path, "w") as f:
-        f.write(str(os.getpid()))
-    _hang_ignoring_sigterm()
 
 
 def test_box_mesh_is_positive_and_conserves_volume():
@@ -48,16 +41,14 @@ def test_radius_ratio_of_regular_tet_is_one():
     assert radius_ratio(flat, np.array([[0, 1, 2, 3]]))[0] < 1e-6
 
 
-def test_hang_that_ignores_sigterm_becomes_timeout_error(tmp_path):
-    pidfile = tmp_path / "pid"
-    t0 = time.monotonic()
-    with pytest.raises(MesherTimeoutError, match="hard limit of 2 s"):
-        run_in_child(_write_pid_then_hang, (str(pidfile),), timeout_s=2.0)
-    assert time.monotonic() - t0 < 15
-    pid = int(pidfile.read_text())
-    time.sleep(0.2)
-    with pytest.raises(ProcessLookupError):  # the child was really killed
-        os.kill(pid, 0)
+def test_hang_that_ignores_sigterm_becomes_timeout_error():
+    # the 2 s limit counts from the child's own "started" message, so a slow spawn on a loaded machine is not
+    # mistaken for a hang; the pid comes with the error, and the child has been reaped by then
+    with pytest.raises(MesherTimeoutError, match="hard limit of 2 s") as exc:
+        run_in_child(_hang_ignoring_sigterm, (), timeout_s=2.0)
+    assert exc.value.pid is not None
+    with pytest.raises(ProcessLookupError):  # the child was really killed (SIGKILL) and joined
+        os.kill(exc.value.pid, 0)
 
 
 def test_child_exception_is_forwarded_with_message():
