@@ -146,15 +146,16 @@ def test_capture_replay_shows_states_as_received(tmp_path, tiny_encoder):
     cap = tmp_path / "states.tacwire"
     cap.write_bytes(b"".join(encode_frame(f) for f in frames))
     source = CaptureReplay(tmp_path)
-    state = MonitorState(MonitorConfig(), STATES, None, source.description)
+    state = MonitorState(MonitorConfig(), STATES, HostEncoder(tiny_encoder, None, "tiny"), source.description)
     source.attach(state)
     for _ in range(75):   # loops back over the capture with fresh seq numbers: no gap
         source.tick()
     s = state.status()
     assert (s["frames"], s["seq"], s["drops"], s["state_width"], s["stream"]) == (75, 74, 0, 12, STATES)
     np.testing.assert_allclose(state.delta(74)["state"][0], frames[74 % 60].values(), atol=1e-4)
-    with pytest.raises(MonitorError, match="encoder states"):
-        MonitorState(MonitorConfig(), STATES, None, "x", record_dir=tmp_path).save()
+    state.record_dir = tmp_path
+    with pytest.raises(MonitorError, match="no force samples"):
+        state.save()
 
 
 def test_standin_device_vanishes_and_the_monitor_recovers(tiny_encoder):
@@ -200,9 +201,9 @@ def test_status_endpoint_and_http_errors(recording, tiny_encoder, capsys):
         server.stop()
 
 
-def test_no_device_is_a_visible_state(tmp_path):
+def test_no_device_is_a_visible_state(tmp_path, tiny_encoder):
     source = SerialSource(str(tmp_path / "ttyACM-missing"))
-    state = MonitorState(MonitorConfig(), STATES, None, source.description)
+    state = MonitorState(MonitorConfig(), STATES, HostEncoder(tiny_encoder, None, "tiny"), source.description)
     source.attach(state)
     source.start()
     try:
@@ -300,7 +301,7 @@ def test_page_in_headless_chromium(recording, checkpoint, tmp_path):
                                       "[k, Number(document.getElementById(id).textContent)]))", ids)
             assert page_vals == {k: api[k] for k in ids}
             assert (page_vals["frames"], page_vals["crc_errors"], page_vals["drops"]) == \
-                (link["frames_ok"], link["crc_errors"], link["frames_missing"])
+                (link["frames_ok"], link["crc_errors"], link["frames_missing"] + link["raw_frames_missing"])
             assert api["seq"] == seq and api["pred_count"] == int(offline[seq])
 
             # the trace moves: two screenshots of it 100 ticks (1 s of stream) apart differ

@@ -65,7 +65,7 @@ class HostEncoder:
 
     def step(self, force_N: np.ndarray) -> tuple[np.ndarray, int | None, int | None]:
         """force_N (C,) [N] at one tick -> (state (F,) float32, predicted count or None, predicted phase or None)."""
-        x = torch.as_tensor(np.asarray(force_N, np.float32).reshape(1, -1))
+        x = torch.tensor(np.asarray(force_N, np.float32).reshape(1, -1))
         with torch.no_grad():
             feat, self.state = self.encoder.step(x, self.state)
         return (feat[0].numpy(), *self._read(feat))

@@ -4,6 +4,11 @@ A stream source calls :meth:`MonitorState.on_frame` for every decoded frame (fro
 reads :meth:`~MonitorState.status` (``GET /api/status``) and :meth:`~MonitorState.delta` (the websocket pushes)
 from another thread. Memory is fixed at construction: ``window_s`` of samples for the page, ``record_s`` of force
 for the record button, whatever the stream does for however long it runs.
+
+Frame kinds (tacwire): a raw-sample frame in newtons is force the host steps its encoder on, one row per sample;
+a state frame is the device's encoder state, one row shown as received; a counters frame updates the device
+counters. Once a stream has carried force samples, state frames alongside them are counted but not drawn (the host's
+own states are). Raw samples in ADC counts have no calibration on the host and are counted, not used.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import numpy as np
 from tactile_data.errors import TactileDataError
 from tactile_data.phase_segmentation import boundaries, segment_phases
 from tactile_data.recordings import from_arrays, save_recording
-from tacwire import MAX_PAYLOAD_ELEMENTS, StateFrame
+from tacwire import CountersFrame, RawSampleFrame, SampleUnit, StateFrame
 
 from .errors import MonitorError
 from .host_encoder import HostEncoder
@@ -28,6 +33,7 @@ from .host_encoder import HostEncoder
 SAMPLES = "force samples"   # the frames carry force [N], the host runs the encoder
 STATES = "encoder states"   # the frames carry the device's encoder state, shown as received
 PHASE_NAMES = ("free", "loading", "hold", "unloading")
+MONITOR_FRAMES = (StateFrame, RawSampleFrame, CountersFrame)   # what the monitor's decoders accept
 
 
 @dataclass(frozen=True)
@@ -69,12 +75,13 @@ class MonitorConfig:
 
 
 class Ring:
-    """Fixed-capacity ring of rows, shape (capacity, *row_shape); rows are numbered 0, 1, 2, ... by arrival."""
+    """Fixed-capacity ring of rows, shape (capacity, *row_shape); rows are numbered by arrival, the first one
+    ``start`` (rows before it were never held)."""
 
-    def __init__(self, capacity: int, row_shape: tuple[int, ...] = (), dtype=np.float32) -> None:
+    def __init__(self, capacity: int, row_shape: tuple[int, ...] = (), dtype=np.float32, start: int = 0) -> None:
         self.capacity = int(capacity)
         self.buf = np.zeros((self.capacity, *row_shape), dtype=dtype)
-        self.count = 0
+        self.start = self.count = int(start)
 
     def append(self, row) -> None:
         self.buf[self.count % self.capacity] = row
@@ -82,30 +89,51 @@ class Ring:
 
     def since(self, n: int) -> tuple[int, np.ndarray]:
         """(number of the first row returned, a copy of the rows numbered >= n that are still held)."""
-        first = max(int(n), self.count - self.capacity, 0)
+        first = max(int(n), self.count - self.capacity, self.start)
         idx = np.arange(first, self.count) % self.capacity
         return first, self.buf[idx].copy()
 
-    def last(self, k: int) -> np.ndarray:
-        return self.since(self.count - k)[1]
+    def held(self) -> tuple[int, np.ndarray]:
+        return self.since(self.start)
+
+
+class _Rows:
+    """The page's rows since the stream's shape last changed: one Ring per quantity, all numbered alike."""
+
+    def __init__(self, cfg: MonitorConfig, start: int, channels: int, width: int) -> None:
+        w = cfg.window_ticks
+        self.channels, self.width = channels, width
+        self.seq = Ring(w, (), np.int64, start)
+        self.rx = Ring(w, (), np.float64, start)
+        self.count = Ring(w, (), np.int16, start)   # -1: no readout
+        self.phase = Ring(w, (), np.int8, start)    # -1: no readout
+        self.state = Ring(w, (min(width, cfg.heat_rows),), np.float32, start)
+        self.force = Ring(w, (channels,), np.float32, start) if channels else None
+
+    def append(self, seq: int, rx: float, force, state: np.ndarray, count, phase) -> None:
+        self.seq.append(seq)
+        self.rx.append(rx)
+        self.count.append(-1 if count is None else count)
+        self.phase.append(-1 if phase is None else phase)
+        self.state.append(state[: self.state.buf.shape[1]])
+        if self.force is not None:
+            self.force.append(force)
 
 
 class MonitorState:
-    """The stream as the page shows it. ``kind`` is :data:`SAMPLES` (the host runs ``host``'s encoder on each
-    frame's force values, (C,) N) or :data:`STATES` (the frames are the device's encoder state; ``host``, if given,
-    only adds its readout's count when the widths match).
+    """The stream as the page shows it. ``host`` steps its encoder on force samples and reads its readout (when the
+    checkpoint has one) on every state; ``kind`` is what the source expects (:data:`SAMPLES` or :data:`STATES`)
+    until the first frame says otherwise.
 
     The source sets the callables ``link_counters`` (the decoder's and the link's counters), ``device_counters``
-    (the device's own counters, or None), ``is_connected`` and ``last_error``, and calls :meth:`on_stream_restart`
-    when the connection is (re)opened or lost.
+    (counters of an in-process device, or None), ``is_connected`` and ``last_error``, and calls
+    :meth:`on_stream_restart` when the connection is (re)opened or lost.
     """
 
-    def __init__(self, config: MonitorConfig, kind: str, host: HostEncoder | None, source: str,
+    def __init__(self, config: MonitorConfig, kind: str, host: HostEncoder, source: str,
                  record_dir: str | Path | None = None) -> None:
         if kind not in (SAMPLES, STATES):
             raise MonitorError(f"stream kind {kind!r} must be {SAMPLES!r} or {STATES!r}")
-        if kind == SAMPLES and host is None:
-            raise MonitorError("a stream of force samples needs a host encoder")
         self.config = config
         self.kind = kind
         self.host = host
@@ -116,68 +144,72 @@ class MonitorState:
         self.last_error: Callable[[], str | None] = lambda: None
         self.is_connected: Callable[[], bool] = lambda: True
         self._lock = threading.Lock()
-        self._frames = 0
-        self._width_changes = 0
-        w = config.window_ticks
-        self._seq = Ring(w, (), np.int64)
-        self._rx = Ring(w, (), np.float64)
-        self._count = Ring(w, (), np.int16)   # -1: no readout
-        self._phase = Ring(w, (), np.int8)    # -1: no readout
-        self._force: Ring | None = None       # (C,) per tick, allocated at the first frame
-        self._state: Ring | None = None       # (min(F, heat_rows),) per tick
-        self._rec_force: Ring | None = None   # (C,) per tick, record_s of them
+        self._rows = _Rows(config, 0, 0, 0)
+        self._rows_total = 0
+        self._shape_changes = 0
+        self._unused = {"adc_count_frames": 0, "channel_mismatch_frames": 0, "states_beside_samples": 0}
+        self._device_reported: dict[str, int] | None = None
+        self._rec_force: Ring | None = None      # (C,) per sample, record_s of them
         self._rec_t = Ring(config.record_ticks, (), np.float64)
-        self._state_width = 0
         self._seg_at = -1.0
-        self._seg_bounds: list[int] = []
+        self._seg_bounds: list[list[int]] = []
         self._seg_phase: int | None = None
 
     # -- writer side (the source's thread) -------------------------------------------------------
     def on_stream_restart(self) -> None:
         """A new or lost connection: the host encoder starts from a fresh state (what came before is not this
         stream's past)."""
-        if self.host is not None:
-            self.host.reset()
+        self.host.reset()
 
-    def on_frame(self, frame: StateFrame, rx_time_s: float | None = None) -> None:
-        """One decoded frame: run the encoder (samples) or take the state as it is (states)."""
-        values = frame.values()
-        count = phase = None
-        if self.kind == SAMPLES:
-            if values.size != self.host.n_channels:
-                raise MonitorError(f"sample frame seq {frame.seq} has {values.size} force channel(s), the encoder "
-                                   f"expects {self.host.n_channels}")
-            force = values
-            state, count, phase = self.host.step(values)
-        else:
-            force = None
-            state = values
-            if self.host is not None:
-                count, phase = self.host.read_state(values)
+    def on_frame(self, frame, rx_time_s: float | None = None) -> None:
+        """One decoded tacwire frame of any kind the monitor accepts (:data:`MONITOR_FRAMES`)."""
         rx = time.monotonic() if rx_time_s is None else rx_time_s
-        with self._lock:
-            self._alloc(force, state)
-            self._frames += 1
-            self._seq.append(frame.seq)
-            self._rx.append(rx)
-            self._count.append(-1 if count is None else count)
-            self._phase.append(-1 if phase is None else phase)
-            self._state.append(state[: self._state.buf.shape[1]])
-            if force is not None:
-                self._force.append(force)
-                self._rec_force.append(force)
-                self._rec_t.append(frame.device_time_us * 1e-6)
+        if isinstance(frame, CountersFrame):
+            with self._lock:
+                self._device_reported = dict(frame.counters)
+        elif isinstance(frame, RawSampleFrame):
+            self._on_samples(frame, rx)
+        elif isinstance(frame, StateFrame):
+            self._on_state(frame, rx)
 
-    def _alloc(self, force: np.ndarray | None, state: np.ndarray) -> None:
-        cfg = self.config
-        if force is not None and self._force is None:
-            self._force = Ring(cfg.window_ticks, (force.size,))
-            self._rec_force = Ring(cfg.record_ticks, (force.size,))
-        if state.size != self._state_width:
-            if self._state is not None:
-                self._width_changes += 1
-            self._state_width = int(state.size)
-            self._state = Ring(cfg.window_ticks, (min(state.size, cfg.heat_rows, MAX_PAYLOAD_ELEMENTS),))
+    def _on_samples(self, frame: RawSampleFrame, rx: float) -> None:
+        if frame.unit is not SampleUnit.NEWTONS or frame.n_channels != self.host.n_channels:
+            key = "adc_count_frames" if frame.unit is not SampleUnit.NEWTONS else "channel_mismatch_frames"
+            with self._lock:
+                self._unused[key] += 1
+            return
+        for k in range(frame.n_samples):
+            force = frame.samples[k]
+            state, count, phase = self.host.step(force)
+            with self._lock:
+                self._reshape(SAMPLES, force.size, state.size)
+                self._rows.append(frame.seq, rx, force, state, count, phase)
+                if self._rec_force is None:
+                    self._rec_force = Ring(self.config.record_ticks, (force.size,))
+                self._rec_force.append(force)
+                self._rec_t.append((frame.device_time_us + k * frame.sample_period_us) * 1e-6)
+
+    def _on_state(self, frame: StateFrame, rx: float) -> None:
+        if self.kind == SAMPLES and self._rows_total:
+            with self._lock:
+                self._unused["states_beside_samples"] += 1
+            return
+        state = frame.values()
+        count, phase = self.host.read_state(state)
+        with self._lock:
+            self._reshape(STATES, 0, state.size)
+            self._rows.append(frame.seq, rx, None, state, count, phase)
+
+    def _reshape(self, kind: str, channels: int, width: int) -> None:
+        # caller holds the lock; a new kind or width starts fresh rings, numbered on from the rows so far
+        r = self._rows
+        if kind != self.kind or channels != r.channels or width != r.width:
+            if self._rows_total:
+                self._shape_changes += 1
+            self.kind = kind
+            self._rows = _Rows(self.config, r.seq.count, channels, width)
+            self._seg_bounds, self._seg_phase = [], None
+        self._rows_total += 1
 
     # -- reader side (the server) ----------------------------------------------------------------
     def status(self, now_s: float | None = None) -> dict:
@@ -187,20 +219,23 @@ class MonitorState:
         link = dict(self.link_counters())
         device = self.device_counters()
         with self._lock:
-            n = self._seq.count
-            last = (n - 1) % self._seq.capacity if n else None
-            rx = self._rx.last(self._rx.capacity) if n else np.zeros(0)
-            seq = int(self._seq.buf[last]) if n else None
-            count = int(self._count.buf[last]) if n else -1
-            phase = int(self._phase.buf[last]) if n else -1
-            frames, width, width_changes = self._frames, self._state_width, self._width_changes
-            seg_phase = self._seg_phase
-        connected = bool(self.is_connected())
+            r = self._rows
+            n = r.seq.count - r.seq.start
+            last = (r.seq.count - 1) % r.seq.capacity
+            rx = r.rx.held()[1]
+            seq = int(r.seq.buf[last]) if n else None
+            count = int(r.count.buf[last]) if n else -1
+            phase = int(r.phase.buf[last]) if n else -1
+            rows, width, shape_changes, unused = self._rows_total, r.width, self._shape_changes, dict(self._unused)
+            seg_phase, reported, kind = self._seg_phase, self._device_reported, self.kind
+        if reported is not None:
+            device = {**(device or {}), **reported}
         staleness = float(now - rx[-1]) if rx.size else None
         if phase < 0 and seg_phase is not None:
             phase, phase_source = seg_phase, "segmentation"
         else:
             phase_source = "readout" if phase >= 0 else None
+        connected = bool(self.is_connected())
         if not connected:
             link_state = "no device"
         elif staleness is None:
@@ -210,15 +245,17 @@ class MonitorState:
         else:
             link_state = "receiving"
         return {
-            "frames": int(link.get("frames_ok", frames)),
-            "frames_received": frames,
+            "frames": int(link.get("frames_ok", 0)),
+            "rows": rows,
             "crc_errors": int(link.get("crc_errors", 0)),
             "cobs_errors": int(link.get("cobs_errors", 0)),
             "length_errors": int(link.get("length_errors", 0)),
             "format_errors": int(link.get("format_errors", 0)),
-            "drops": int(link.get("frames_missing", 0)),
-            "seq_gaps": int(link.get("seq_gaps", 0)),
+            "drops": int(link.get("frames_missing", 0)) + int(link.get("raw_frames_missing", 0)),
+            "seq_gaps": int(link.get("seq_gaps", 0)) + int(link.get("raw_seq_gaps", 0)),
             "reconnects": int(link.get("reconnects", 0)),
+            "ignored_frames": int(link.get("ignored_frames", 0)),
+            "unused_frames": unused,
             "seq": seq,
             "pred_count": count if count >= 0 else None,
             "pred_phase": PHASE_NAMES[phase] if phase >= 0 else None,
@@ -230,26 +267,27 @@ class MonitorState:
             "last_error": self.last_error(),
             "device": device,
             "source": self.source,
-            "stream": self.kind,
-            "encoder": None if self.host is None else self.host.description,
-            "has_readout": bool(self.host is not None and self.host.has_readout),
+            "stream": kind,
+            "encoder": self.host.description,
+            "has_readout": self.host.has_readout,
             "state_width": width,
-            "state_width_changes": width_changes,
-            "record_enabled": self.record_dir is not None and self.kind == SAMPLES,
+            "shape_changes": shape_changes,
+            "record_enabled": self.record_dir is not None and kind == SAMPLES,
         }
 
     def delta(self, since: int) -> dict:
-        """The samples numbered >= ``since`` still held (at most one window) and the phase boundaries in the window,
+        """The rows numbered >= ``since`` still held (at most one window) and the phase boundaries in the window,
         for one websocket push. ``next`` is the ``since`` of the following push."""
         self._maybe_segment()
         with self._lock:
-            first, seq = self._seq.since(since)
-            _, count = self._count.since(since)
-            _, phase = self._phase.since(since)
-            state = self._state.since(since)[1] if self._state is not None else np.zeros((0, 0))
-            force = self._force.since(since)[1] if self._force is not None else None
-            n = self._seq.count
+            r = self._rows
+            first, seq = r.seq.since(since)
+            count = r.count.since(since)[1]
+            phase = r.phase.since(since)[1]
+            state = r.state.since(since)[1]
+            force = r.force.since(since)[1] if r.force is not None else None
             bounds = self._bounds_locked()
+            n = r.seq.count
         return {
             "first": first,
             "next": n,
@@ -264,33 +302,34 @@ class MonitorState:
         }
 
     def _bounds_locked(self) -> list[list[int]]:
-        """[[sample number, phase after it], ...] in the window: from the readout's phase when there is one."""
-        if self.host is not None and self.host.has_readout:
-            first, ph = self._phase.since(self._phase.count - self._phase.capacity)
+        """[[row number, phase after it], ...] in the window: from the readout's phase when there is one."""
+        if self.host.has_readout:
+            first, ph = self._rows.phase.held()
             return [[first + int(b), int(ph[b])] for b in boundaries(ph)]
         return self._seg_bounds
 
     def _maybe_segment(self) -> None:
         # Without a readout, the phase comes from the offline segmentation run on the recent window, a few times a
         # second (it costs ~ms per 1000 ticks); its boundaries may shift as the window slides.
-        if self.kind != SAMPLES or (self.host is not None and self.host.has_readout):
+        if self.host.has_readout:
             return
         now = time.monotonic()
         if now - self._seg_at < self.config.segment_every_s:
             return
         self._seg_at = now
         with self._lock:
-            if self._force is None:
+            rows = self._rows
+            if rows.force is None:
                 return
-            first, force = self._force.since(self._force.count - self._force.capacity)
+            first, force = rows.force.held()
         try:
             ph = segment_phases(force)
         except TactileDataError:   # fewer samples than the smoothing window: no phase yet
             return
         bounds = [[first + int(b), int(ph[b])] for b in boundaries(ph)]
         with self._lock:
-            self._seg_bounds = bounds
-            self._seg_phase = int(ph[-1])
+            if self._rows is rows:
+                self._seg_bounds, self._seg_phase = bounds, int(ph[-1])
 
     # -- record button ---------------------------------------------------------------------------
     def save(self) -> dict:
@@ -302,13 +341,12 @@ class MonitorState:
         """
         if self.record_dir is None:
             raise MonitorError("recording is off: start the monitor with --out DIR to record")
-        if self.kind != SAMPLES:
-            raise MonitorError("this stream carries encoder states, not force samples: nothing to record")
         with self._lock:
-            if self._rec_force is None or self._rec_force.count < 2:
-                raise MonitorError("fewer than 2 force samples received: nothing to record yet")
-            _, t = self._rec_t.since(0)
-            _, force = self._rec_force.since(0)
+            if self._rec_force is None:
+                raise MonitorError("this stream has carried no force samples (only encoder states): nothing to "
+                                   "record")
+            t = self._rec_t.held()[1]
+            force = self._rec_force.held()[1]
         # A reconnect restarts the device clock: keep the stretch after the last time the clock went back.
         back = np.flatnonzero(np.diff(t) <= 0)
         start = int(back[-1]) + 1 if back.size else 0

@@ -1,20 +1,18 @@
 """Where the monitor's frames come from. Every source puts wire bytes through a tacwire ``FrameDecoder`` (so the
 page's CRC, COBS and gap counters are the link's own) and hands each decoded frame to a ``MonitorState``.
 
-* :class:`RecordingReplay`: a recording (CSV/NPZ, newtons) played at its 100 Hz rate; each sample travels as one
-  frame whose int16 payload is the force in fixed point (``frac_bits`` chosen once for the recording's range), and
-  the host runs the encoder on it.
+* :class:`RecordingReplay`: a recording (CSV/NPZ, newtons) played at 100 Hz, one tacwire raw-sample frame (float32
+  newtons) per sample; the host runs the encoder on it.
 * :class:`CaptureReplay`: the frames ``python -m firmware_sim run`` recorded (``DIR/states.tacwire``), replayed at
   100 Hz with fresh seq numbers; encoder states, shown as received.
 * :class:`SerialSource`: a serial port (a real fingertip, or any pty) read by ``vla_adapter.serial_link``; it
-  reconnects by itself when the device vanishes and comes back.
+  reconnects by itself when the device vanishes and comes back. State, raw-sample and counters frames are shown.
 * :class:`StandinSource`: the Python stand-in device (``vla_adapter.device_standin``: a 100 Hz loop stepping an
   encoder on a generated button episode) behind a pty, read by the same serial link.
 """
 
 from __future__ import annotations
 
-import math
 import shutil
 import tempfile
 import threading
@@ -26,15 +24,14 @@ import numpy as np
 
 from tactile_data.recordings import Recording, load_recording, resample
 from tactile_data.task_generators import GeneratorConfig, generate_batch
-from tacwire import FrameDecoder, StateFrame, encode_body
+from tacwire import FrameDecoder, RawSampleFrame, StateFrame, encode_body
 from tacwire.frame import DELIMITER
 from vla_adapter.mailbox import StateMailbox
 from vla_adapter.serial_link import LinkConfig, SerialLink
 
 from .errors import MonitorError
-from .monitor_state import SAMPLES, STATES, MonitorState
+from .monitor_state import MONITOR_FRAMES, SAMPLES, STATES, MonitorState
 
-INT16_MAX = 32767
 STANDIN_SEED = 0   # the stand-in's generated button episode
 
 
@@ -47,12 +44,12 @@ class PacedWire:
     error and one frame missing in the sequence).
     """
 
-    def __init__(self, make_frame: Callable[[int, int], StateFrame], rate_hz: float = 100.0) -> None:
+    def __init__(self, make_frame: Callable[[int, int], StateFrame | RawSampleFrame], rate_hz: float = 100.0) -> None:
         if not 1.0 <= rate_hz <= 10_000.0:
             raise MonitorError(f"replay rate {rate_hz!r} Hz must be in [1, 10000]")
         self.make_frame = make_frame
         self.period_s = 1.0 / rate_hz
-        self.decoder = FrameDecoder(synced_at_start=True)
+        self.decoder = FrameDecoder(synced_at_start=True, accept=MONITOR_FRAMES)
         self.state: MonitorState | None = None
         self.seq = 0
         self._corrupt_next = threading.Event()
@@ -96,10 +93,10 @@ class PacedWire:
             self._thread.join(5.0)
             self._thread = None
 
-    def wire_bytes(self, frame: StateFrame, corrupt: bool = False) -> bytes:
+    def wire_bytes(self, frame: StateFrame | RawSampleFrame, corrupt: bool = False) -> bytes:
         from cobs import cobs
 
-        body = bytearray(encode_body(frame))
+        body = bytearray(encode_body(frame) if isinstance(frame, StateFrame) else frame.to_body())
         if corrupt:
             body[len(body) // 2] ^= 0x01   # a payload byte; the CRC at the end still describes the original
         return cobs.encode(bytes(body)) + DELIMITER
@@ -137,23 +134,18 @@ class PacedWire:
 
 
 class RecordingReplay(PacedWire):
-    """A recording's force (T, C) [N], resampled to ``rate_hz`` if needed, looped, one sample per frame."""
+    """A recording's force (T, C) [N], resampled to ``rate_hz`` if needed, looped, one raw-sample frame per tick."""
 
     kind = SAMPLES
 
     def __init__(self, rec: Recording, rate_hz: float = 100.0) -> None:
         if abs(rec.sample_rate_hz - rate_hz) > 1e-6 * rate_hz:
             rec = resample(rec, rate_hz)
-        peak = float(np.abs(rec.force_N).max())
-        if peak > INT16_MAX:
-            raise MonitorError(f"{rec.source}: force {peak:.6g} N does not fit an int16 sample frame")
-        # the finest fixed-point step that still holds the recording's largest force
-        self.frac_bits = 15 if peak < 1.0 else max(0, min(15, int(math.floor(math.log2(INT16_MAX / peak)))))
-        q = np.rint(rec.force_N.astype(np.float64) * (1 << self.frac_bits)).astype(np.int16)
-        self.samples = q
+        self.force = np.ascontiguousarray(rec.force_N, dtype=np.float32)
         self.recording = rec
         self.description = f"replay of {rec.source} ({rec.n_samples} samples, {rec.n_channels} channel(s))"
         super().__init__(self._frame, rate_hz)
+        self.sample_period_us = int(round(self.period_s * 1e6))
 
     @classmethod
     def from_file(cls, path: str | Path, rate_hz: float = 100.0) -> RecordingReplay:
@@ -161,15 +153,15 @@ class RecordingReplay(PacedWire):
 
     @property
     def n_channels(self) -> int:
-        return int(self.samples.shape[1])
+        return int(self.force.shape[1])
 
     def wire_force(self) -> np.ndarray:
-        """The force the host receives, (T, C) float32 [N]: the recording rounded to the frames' fixed point."""
-        return self.samples.astype(np.float32) * np.float32(2.0 ** -self.frac_bits)
+        """The force the host receives, (T, C) float32 [N] (the recording, as float32)."""
+        return self.force
 
-    def _frame(self, seq: int, device_time_us: int) -> StateFrame:
-        return StateFrame(seq % (1 << 32), device_time_us, 0, self.samples[seq % len(self.samples)],
-                          self.frac_bits)
+    def _frame(self, seq: int, device_time_us: int) -> RawSampleFrame:
+        return RawSampleFrame(seq % (1 << 32), device_time_us, self.force[seq % len(self.force)],
+                              self.sample_period_us)
 
 
 class CaptureReplay(PacedWire):
@@ -202,8 +194,9 @@ class _MonitorMailbox(StateMailbox):
         super().__init__()
         self.monitor = state
 
-    def publish(self, frame: StateFrame, host_rx_time_s: float | None = None) -> bool:
-        ok = super().publish(frame, host_rx_time_s)
+    def publish(self, frame, host_rx_time_s: float | None = None) -> bool:
+        # the mailbox holds the latest encoder state; raw-sample and counters frames only go to the monitor
+        ok = super().publish(frame, host_rx_time_s) if isinstance(frame, StateFrame) else True
         if ok:
             self.monitor.on_frame(frame, host_rx_time_s)
         return ok
@@ -215,7 +208,7 @@ class _MonitorMailbox(StateMailbox):
 
 
 class SerialSource:
-    """A serial port read by ``SerialLink`` (reconnecting), frames = encoder states from the device."""
+    """A serial port read by ``SerialLink`` (reconnecting); a device streams encoder states unless told otherwise."""
 
     kind = STATES
 
@@ -228,6 +221,7 @@ class SerialSource:
 
     def attach(self, state: MonitorState) -> None:
         self.link = SerialLink(self.config, _MonitorMailbox(state))
+        self.link.decoder = FrameDecoder(accept=MONITOR_FRAMES)
         state.link_counters = self.link.counters
         state.is_connected = lambda: self.link.connected
         state.last_error = lambda: None if self.link.connected else self.link.last_error
