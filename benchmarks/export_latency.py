@@ -28,9 +28,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from encoder_export.calibration import tactile_streams  # noqa: E402
-from encoder_export.firmware_image import read_image  # noqa: E402
-from encoder_export.integer_kernel import IntegerStep, quantize_input  # noqa: E402
 from encoder_export.parity import ort_session, zero_states  # noqa: E402
+from integer_step import IntegerStep, quantize_input, read_image  # noqa: E402
 from tacmamba import EncoderConfig  # noqa: E402
 
 

@@ -29,10 +29,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from encoder_export.firmware_image import read_image  # noqa: E402
-from encoder_export.integer_kernel import quantize_input  # noqa: E402
-from encoder_export.quantize import act_scale, image_encoder_config  # noqa: E402
-from firmware_sim.integer_kernel import IntegerKernel  # noqa: E402
+from encoder_export.quantize import image_encoder_config  # noqa: E402
+from integer_step import ReferenceStep, Stream, act_scale, quantize_input, read_image  # noqa: E402
 
 
 def _rel(a, b) -> float:
@@ -100,7 +98,7 @@ def main() -> int:
 
     # ---- 1. float vs integer over the whole stream
     t0 = time.perf_counter()
-    kern = IntegerKernel(image)
+    kern = Stream(ReferenceStep(image))
     st = enc.init_state(1)
     err_t, feats_i, feats_f = [], [], []
     with torch.no_grad():
@@ -111,10 +109,10 @@ def main() -> int:
             feats_i.append(f_i * act_scale(image, "feat"))
             if t % 50 == 0 or t == args.ticks - 1:
                 hf = np.concatenate([st.ssm[li].numpy()[0].ravel() for li in range(nl)])
-                hi = np.concatenate([(kern.ssm[li][0] * ssm_scale(image, li)).ravel() for li in range(nl)])
+                hi = np.concatenate([(kern.state.ssm[li][0] * ssm_scale(image, li)).ravel() for li in range(nl)])
                 err_t.append((t, _rel(hi, hf), _cos(hi, hf)))
     hf = [st.ssm[li].numpy()[0] for li in range(nl)]
-    hi = [kern.ssm[li][0] * ssm_scale(image, li) for li in range(nl)]
+    hi = [kern.state.ssm[li][0] * ssm_scale(image, li) for li in range(nl)]
     feats_f, feats_i = np.array(feats_f), np.array(feats_i)
     float_track = {
         "ticks": args.ticks,
@@ -136,11 +134,12 @@ def main() -> int:
     def fw_step(xq_t):
         """firmware_sim's kernel, returning its RAM in the ONNX model's state order."""
         f = kern.step(xq_t)
-        return f, [kern.revin[None]] + [a for li in range(nl) for a in (kern.conv[li], kern.ssm[li])]
+        s = kern.state
+        return f, [s.revin[None]] + [a for li in range(nl) for a in (s.conv[li], s.ssm[li])]
 
     lsb = onnx_vs_kernel_lsb(sess_i, fw_step, force, act_scale(image, "feat"), progress=True)
     integer_onnx = {"file": "step_int8.onnx (encoder_export.onnx_integer.build_integer_model of the image)",
-                    "kernel": "firmware_sim.integer_kernel.IntegerKernel", **lsb,
+                    "kernel": "integer_step.ReferenceStep", **lsb,
                     "wall_s": time.perf_counter() - t0}
 
     # ---- 3. integer kernel vs the float-QDQ variant, teacher-forced and free-running
@@ -156,12 +155,12 @@ def main() -> int:
     rel_tf = []
     for t in tqdm(range(n_onnx), desc="float-QDQ variant", leave=False):
         # the integer state before this tick, in the float encoder's layout
-        m, q, w, k = (int(v) for v in kern.revin[0])
+        m, q, w, k = (int(v) for v in kern.state.revin[0])
         revin = np.array([[[m / 2.0**32, q / 2.0**30, w / 2.0**30, k / 2.0**12]]], np.float64)
         state = [revin]
         for li in range(nl):
-            state += [(kern.conv[li].astype(np.float64) * x_scale[li]).astype(np.float32),
-                      (kern.ssm[li].astype(np.float64) * ssm_scale(image, li)[None]).astype(np.float32)]
+            state += [(kern.state.conv[li].astype(np.float64) * x_scale[li]).astype(np.float32),
+                      (kern.state.ssm[li].astype(np.float64) * ssm_scale(image, li)[None]).astype(np.float32)]
         xin = (xq[t:t + 1].astype(np.float64) / 4096.0).astype(np.float32)
         out = sess.run(None, dict(zip(names, [xin] + state)))
         f_i = kern.step(xq[t])
@@ -170,7 +169,7 @@ def main() -> int:
         for li in range(nl):
             # outputs: feature, revin, conv_0, ssm_0, conv_1, ...
             o = np.round(out[3 + 2 * li][0] / ssm_scale(image, li)).astype(np.int64)
-            lsb_ssm.append(np.abs(o - kern.ssm[li][0].astype(np.int64)).ravel())
+            lsb_ssm.append(np.abs(o - kern.state.ssm[li][0].astype(np.int64)).ravel())
         fr = sess.run(None, dict(zip(names, [xin] + free_state)))
         free_state = fr[1:]
         lsb_free.append(np.abs(np.round(fr[0][0] / fs).astype(np.int64) - f_i.astype(np.int64)))

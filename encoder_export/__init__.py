@@ -1,12 +1,13 @@
-"""Export stage: the TacMamba step as ONNX (fp32; int16x8 integer graph, bit-exact with the firmware; a
-float-QDQ variant), the integer step spec and its firmware image.
+"""Export stage: the TacMamba step as ONNX (fp32; the int16x8 integer graph, bit-exact with the firmware; a
+float-QDQ variant), the firmware image and its C header, and a parity report.
 
-Data flows one way: tacmamba (encoder, data) -> encoder_export -> firmware_sim. Nothing here imports
-firmware_sim. The arithmetic is specified in QUANTIZATION.md; `integer_kernel` is its numpy reference.
+Data flows one way: tacmamba (encoder) -> encoder_export -> firmware_sim, with the integer step's spec,
+kernels and image format in `integer_step` below both. Nothing here imports firmware_sim.
 """
 
+from integer_step.image_format import FirmwareImage, read_image, write_image
+
 from .errors import ExportError, ImageFormatError, ProfileError, QuantizationError
-from .firmware_image import FirmwareImage, read_image, write_image
 
 __all__ = ["ExportError", "FirmwareImage", "ImageFormatError", "ProfileError", "QuantizationError", "read_image",
            "write_image"]

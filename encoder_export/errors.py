@@ -1,21 +1,20 @@
-"""Error types of the export stage. Every message names the file, field or tensor and the offending value."""
+"""Error types of the export stage. Every message names the file, field or tensor and the offending value.
+
+`ImageFormatError` and `QuantizationError` belong to the integer-step family below this package and are
+re-exported here; all derive from tacbase's ToolkitError, so the CLI reports each as one `error:` line.
+"""
 
 from __future__ import annotations
 
+from integer_step.errors import ImageFormatError, QuantizationError
 from tacbase.errors import ToolkitError
+
+__all__ = ["ExportError", "ImageFormatError", "ProfileError", "QuantizationError"]
 
 
 class ExportError(ToolkitError, RuntimeError):
-    """Base class: anything the export CLI reports as `error: ...` (exit code 2)."""
-
-
-class ImageFormatError(ExportError):
-    """A firmware image is not readable: bad magic, unknown version, CRC mismatch, truncated, bad section."""
+    """Base class of the export stage's own errors (the CLI reports them as `error: ...`, exit code 3)."""
 
 
 class ProfileError(ExportError):
     """The encoder config does not fit the firmware profile (sizes, RevIN mode, memory)."""
-
-
-class QuantizationError(ExportError):
-    """A quantization parameter falls outside the integer ranges the spec guarantees (overflow, shift range)."""

@@ -1,4 +1,9 @@
-"""The export pipeline behind `python -m encoder_export`: checkpoint -> calibration -> image, ONNX, report."""
+"""The export pipeline behind `python -m encoder_export`: checkpoint -> calibration -> image, ONNX, report.
+
+The output directory is written whole or not at all (tacbase.atomic_output.staged_output_dir): an
+interrupted export leaves the earlier directory as it was, never a mix of new and old files, and a
+directory that holds anything no export wrote is refused.
+"""
 
 from __future__ import annotations
 
@@ -8,27 +13,30 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from tacbase.atomic_output import atomic_write_json
+from integer_step import IntegerStep
+from integer_step.image_format import FORMAT_VERSION, image_crc32, write_image
+from tacbase.atomic_output import atomic_write_json, atomic_write_text, staged_output_dir
 from tacmamba.checkpoint import CheckpointError, load_checkpoint
 from tacmamba.config import EncoderConfig
 from tacmamba.encoder import TacMambaEncoder
 from tacmamba.model_cost import step_cost
 
+from .c_header import write_c_header
 from .calibration import calibration_ranges, tactile_streams
 from .errors import ExportError
-from .firmware_image import image_crc32, write_c_header, write_image
 from .firmware_profile import FirmwareProfile, check_config, state_bytes
-from .integer_kernel import IntegerStep
 from .onnx_fp32 import export_fp32, op_types
 from .onnx_integer import export_integer
 from .onnx_qdq import export_qdq
 from .parity import fp32_parity, int8_parity, integer_parity, integer_step_fn, onnx_vs_kernel_lsb, ort_session
 from .quantize import quantize_encoder
 from .readout_eval import accuracy_drop
+from .run_limits import MAX_CALIB_STREAMS, MAX_EVAL_EPISODES, MAX_TICKS, MIN_STREAM_TICKS
 
 
 def load_encoder(checkpoint, config: EncoderConfig | None, seed: int) -> tuple[TacMambaEncoder, dict, str]:
-    """(encoder, checkpoint extra, source description). A config given with a checkpoint must match it."""
+    """(encoder in eval mode, checkpoint extra, source description). Without a checkpoint: a fresh encoder of
+    `config` (default EncoderConfig) with torch seed `seed`. A config given with a checkpoint must match it."""
     if checkpoint is not None:
         try:
             enc, extra = load_checkpoint(checkpoint, expected_config=config)
@@ -40,26 +48,53 @@ def load_encoder(checkpoint, config: EncoderConfig | None, seed: int) -> tuple[T
     return TacMambaEncoder(cfg).eval(), {}, f"freshly initialised encoder (torch seed {seed})"
 
 
-def _atomic_json(path: Path, obj) -> None:
-    atomic_write_json(path, obj)
+COMMAND = "encoder_export"
+FP32_MAX_REL_STATE_ERR = 1e-5   # target of the fp32 ONNX vs torch check
+
+
+def check_run_sizes(ticks: int, calib_streams: int, calib_ticks: int, eval_episodes: int, eval_ticks: int) -> None:
+    """Raise ExportError naming the argument if a run size is outside its documented limit (before any work)."""
+    checks = (("ticks", ticks, 1, MAX_TICKS), ("calib_streams", calib_streams, 1, MAX_CALIB_STREAMS),
+              ("calib_ticks", calib_ticks, MIN_STREAM_TICKS, MAX_TICKS),
+              ("eval_episodes", eval_episodes, 1, MAX_EVAL_EPISODES),
+              ("eval_ticks", eval_ticks, MIN_STREAM_TICKS, MAX_TICKS))
+    for name, v, lo, hi in checks:
+        if not (isinstance(v, int) and lo <= v <= hi):
+            raise ExportError(f"{name} = {v!r} is outside [{lo}, {hi}] (encoder_export.run_limits)")
+
+
+def verification(report: dict) -> dict:
+    """The export's pass/fail checks: the integer ONNX graph bit-exact with the integer kernel, and the fp32 ONNX
+    within its target of the torch step. `ok` False makes the CLI exit 1."""
+    lsb = report["onnx"]["int8"]["vs_integer_kernel_lsb"]
+    exact = lsb["feature_lsb"]["max"] == 0 and lsb["state_lsb"]["max"] == 0
+    fp32_ok = report["onnx"]["fp32"]["max_rel_state_err_5000"] <= FP32_MAX_REL_STATE_ERR
+    return {"integer_onnx_bit_exact": bool(exact), "fp32_within_target": bool(fp32_ok), "ok": bool(exact and fp32_ok)}
 
 
 def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ticks: int = 5000,
                calib_streams: int = 6, calib_ticks: int = 10000, seed: int = 0, eval_episodes: int = 4,
                eval_ticks: int = 5000, ssm_state_bits: int = 16,
-               profile: FirmwareProfile | None = None, progress: bool = True, log=print) -> dict:
+               profile: FirmwareProfile | None = None, progress: bool = True, log=print, overwrite: bool = False,
+               inputs=()) -> dict:
     """Write step_fp32.onnx, step_int8.onnx (the integer graph, bit-exact with the firmware kernel),
     step_qdq_float.onnx (float QDQ variant for converters), tacmamba.fwimg, tacmamba_weights.h,
-    export_report.json to out_dir."""
+    export_report.json (+ .md, state_error.png) to out_dir, staged and moved into place whole.
+
+    out_dir must be new, empty, or an earlier export (then `overwrite` is needed); it must not be, or
+    contain, the checkpoint or any of `inputs`. ticks: parity rollout length in 100 Hz ticks."""
+    check_run_sizes(ticks, calib_streams, calib_ticks, eval_episodes, eval_ticks)
+    with staged_output_dir(out_dir, COMMAND, overwrite=overwrite, inputs=[checkpoint, *inputs]) as stage:
+        return _export_into(Path(stage), checkpoint, config, ticks, calib_streams, calib_ticks, seed, eval_episodes,
+                            eval_ticks, ssm_state_bits, profile, progress, log)
+
+
+def _export_into(out: Path, checkpoint, config, ticks, calib_streams, calib_ticks, seed, eval_episodes, eval_ticks,
+                 ssm_state_bits, profile, progress, log) -> dict:
     t0 = time.time()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     encoder, extra, source = load_encoder(checkpoint, config, seed)
     cfg = encoder.config
     check_config(cfg, profile)                    # before any work: a config the firmware cannot hold
-    if ticks < 1 or calib_streams < 1 or calib_ticks < 500 or eval_ticks < 500:
-        raise ExportError(f"ticks={ticks} and calib_streams={calib_streams} must be >= 1, calib_ticks={calib_ticks} "
-                          f"and eval_ticks={eval_ticks} >= 500 (the data generator's minimum episode)")
 
     log(f"[1/6] calibrating on {calib_streams} generated tactile streams x {calib_ticks} ticks ({source})")
     cal = tactile_streams(calib_streams, calib_ticks, cfg.n_channels, seed=1000 + seed)
@@ -132,7 +167,8 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
         },
         "integer_kernel": pint,
         "firmware_image": {"file": img_path.name, "bytes": len(blob), "crc32": f"{image_crc32(blob):08x}",
-                           "format_version": 1, "sections": len(image.sections), "c_header": hdr_path.name},
+                           "format_version": FORMAT_VERSION, "sections": len(image.sections),
+                           "c_header": hdr_path.name},
         "macs_per_tick": cost.macs,
         "state_bytes_int16": cost.state_bytes_int16,
         "firmware_state_bytes": state_bytes(cfg, ssm_state_bits),
@@ -149,8 +185,9 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
             "step_qdq_float.onnx (float QDQ variant)": pq.pop("_trajectory")}
     plot_state_error(out / "state_error.png", traj, cfg)
     report["plot"] = "state_error.png"
-    _atomic_json(out / "export_report.json", report)
-    (out / "export_report.md").write_text(report_markdown(report), encoding="utf-8")
+    report["verification"] = verification(report)
+    atomic_write_json(out / "export_report.json", report)
+    atomic_write_text(out / "export_report.md", report_markdown(report))
     return report
 
 
@@ -180,6 +217,7 @@ def plot_state_error(path: Path, traj: dict, cfg: EncoderConfig) -> None:
 
 
 def report_markdown(r: dict) -> str:
+    """The export report as markdown: the parity table, the ONNX-vs-kernel LSB line, sizes, accuracy."""
     fp, i8, ik = r["onnx"]["fp32"], r["onnx"]["int8"], r["integer_kernel"]
     acc = r["accuracy"]
     rows = [

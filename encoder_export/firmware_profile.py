@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from integer_step import limits
 from tacmamba.config import EncoderConfig
 from tacmamba.model_cost import step_cost
 
@@ -14,7 +15,7 @@ from .errors import ProfileError
 
 @dataclass(frozen=True)
 class FirmwareProfile:
-    """Limits of the firmware kernel.
+    """Limits of the firmware kernel (defaults: integer_step.limits, which the image reader enforces too).
 
     max_d_model, max_d_inner: in_proj / out_proj accumulate <= 1023 int8 x int16 products, so
         |acc| < 2^32 as the M31 requantisation requires (spec section 1).
@@ -25,13 +26,13 @@ class FirmwareProfile:
     """
 
     name: str = "tacmamba-int16x8"
-    max_d_model: int = 1023
-    max_d_inner: int = 1023
-    max_d_state: int = 256
-    max_dt_rank: int = 256
-    max_d_conv: int = 16
-    max_layers: int = 16
-    max_channels: int = 16
+    max_d_model: int = limits.MAX_D_MODEL
+    max_d_inner: int = limits.MAX_D_INNER
+    max_d_state: int = limits.MAX_D_STATE
+    max_dt_rank: int = limits.MAX_DT_RANK
+    max_d_conv: int = limits.MAX_D_CONV
+    max_layers: int = limits.MAX_LAYERS
+    max_channels: int = limits.MAX_CHANNELS
     ram_state_bytes_max: int = 64 * 1024
     flash_weight_bytes_max: int = 512 * 1024
 
@@ -83,4 +84,5 @@ def check_config(cfg: EncoderConfig, profile: FirmwareProfile | None = None) -> 
 
 
 def macs_per_tick(cfg: EncoderConfig) -> int:
+    """Multiply-accumulates of one tick (tacmamba.model_cost)."""
     return step_cost(cfg).macs

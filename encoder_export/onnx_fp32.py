@@ -16,19 +16,18 @@ from __future__ import annotations
 
 import io
 import warnings
-from pathlib import Path
 
 import onnx
 import torch
-from onnx import TensorProto, helper
 
-from tacbase.atomic_output import atomic_write_bytes
 from tacmamba.encoder import EncoderState, TacMambaEncoder
 
 from .errors import ExportError
+from .graph_builder import save_model
 
 
 def state_names(n_layers: int) -> list[str]:
+    """State tensor names in EncoderState order: revin_state, conv_state_0, ssm_state_0, conv_state_1, ..."""
     return EncoderState.names(n_layers)
 
 
@@ -68,43 +67,11 @@ def export_fp32(encoder: TacMambaEncoder, path) -> onnx.ModelProto:
                           output_names=output_names(cfg.n_layers), opset_version=18, dynamo=False)
     model = onnx.load_model_from_string(buf.getvalue())
     onnx.checker.check_model(model, full_check=True)
-    _atomic_save(model, Path(path))
+    save_model(model, path)
     return model
-
-
-def _atomic_save(model: onnx.ModelProto, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = model.SerializeToString()
-    if len(data) > 2**31 - 1:
-        raise ExportError(f"{path}: model is {len(data)} bytes, above protobuf's 2 GB limit for embedded weights")
-    atomic_write_bytes(path, data)
 
 
 def op_types(model: onnx.ModelProto) -> list[str]:
+    """Sorted distinct op types of the model's graph."""
     return sorted({n.op_type for n in model.graph.node})
 
-
-def step_graph_model(nodes, initializers, dims: dict, state_types: dict, graph_name: str, doc: str,
-                     opset: int, what: str) -> onnx.ModelProto:
-    """Wrap a hand-built step graph into a checked model with the contract's signature (module docstring):
-    x [1, C] float32, revin_state [1, C, 4], conv_state_i [C, E, K-1], ssm_state_i [C, E, N] for each layer,
-    outputs feature [1, C*D] float32 then the same states with `_out`. dims: C, D, E, N, K, n_layers;
-    state_types: TensorProto element types for "revin", "conv", "ssm". Raises ExportError if onnx.checker
-    rejects the model (`what` names it)."""
-    C, D, E, N, K, nl = (dims[k] for k in ("C", "D", "E", "N", "K", "n_layers"))
-    vi = helper.make_tensor_value_info
-    inputs = [vi("x", TensorProto.FLOAT, [1, C]), vi("revin_state", state_types["revin"], [1, C, 4])]
-    outputs = [vi("feature", TensorProto.FLOAT, [1, C * D]), vi("revin_state_out", state_types["revin"], [1, C, 4])]
-    for li in range(nl):
-        for side, suffix in ((inputs, ""), (outputs, "_out")):
-            side.append(vi(f"conv_state_{li}{suffix}", state_types["conv"], [C, E, K - 1]))
-            side.append(vi(f"ssm_state_{li}{suffix}", state_types["ssm"], [C, E, N]))
-    graph = helper.make_graph(nodes, graph_name, inputs, outputs, initializer=initializers)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)], producer_name="encoder_export",
-                              doc_string=doc)
-    model.ir_version = 10
-    try:
-        onnx.checker.check_model(model, full_check=True)
-    except onnx.checker.ValidationError as exc:
-        raise ExportError(f"{what} failed onnx.checker: {exc}") from exc
-    return model

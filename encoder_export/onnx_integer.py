@@ -1,7 +1,7 @@
 """The quantized step `step_int8.onnx`: the integer arithmetic of QUANTIZATION.md as an ONNX graph.
 
-onnxruntime runs this graph to the same bits as `encoder_export.integer_kernel` (and so as firmware_sim's
-kernel and the generated C): every tensor between the boundaries is an integer, every constant is the
+onnxruntime runs this graph to the same bits as the integer kernels of `integer_step` (and so as the
+generated C of firmware_sim): every tensor between the boundaries is an integer, every constant is the
 firmware image's, every rounding is the spec's.
 
 Why hand-built with onnx.helper and not `onnxruntime.quantization`: that tool produces QDQ graphs whose
@@ -31,7 +31,7 @@ How the spec's primitives map to ONNX (opset 21, all int64 on the CPU provider):
   `floor(sqrt(n))` exactly.
 * int64 products and sums wrap like numpy's; the spec's bounds keep every intermediate inside int64.
 
-Boundaries (issue 6's contract: inputs `x` then the states; outputs `feature` then the new states in input
+Boundaries (the step models' contract: inputs `x` then the states; outputs `feature` then the new states in input
 order):
 
     inputs : x [1, C] float32 force [N]; revin_state [1, C, 4] int64 (m Q32, q Q30, w Q30, K Q12; zeros =
@@ -49,16 +49,16 @@ reject (the host's `quantize_input` raises; a graph cannot).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import onnx
-from onnx import TensorProto, helper, numpy_helper
+from onnx import TensorProto
 
-from .errors import ExportError
-from .firmware_image import FirmwareImage
-from .onnx_fp32 import _atomic_save, input_names, output_names, step_graph_model
-from .quantize import act_scale
+from integer_step.image_format import FirmwareImage
+from integer_step.image_layout import act_scale, validate_image
+from integer_step.tick_steps import TickStep
+
+from .graph_builder import GraphBuilder, save_model, step_graph_model
+from .onnx_fp32 import input_names, output_names
 
 OPSET = 21
 I64 = np.int64
@@ -73,32 +73,11 @@ def _half(s) -> np.ndarray:
     return np.where(s > 0, np.left_shift(I64(1), np.maximum(s - 1, 0)), 0).astype(I64)
 
 
-class _IntGraph:
-    """Node/initializer bookkeeping plus the spec's integer primitives as subgraphs on int64 tensors."""
+class IntGraph(GraphBuilder):
+    """The spec's integer primitives as subgraphs on int64 tensors (constants default to int64 and are shared)."""
 
-    def __init__(self):
-        self.nodes, self.inits, self._n = [], [], 0
-        self._consts: dict = {}
-
-    def name(self, base: str) -> str:
-        self._n += 1
-        return f"{base}_{self._n}"
-
-    def const(self, arr, base="c", dtype=I64) -> str:
-        a = np.array(arr, dtype=dtype, order="C")         # (ascontiguousarray would make scalars 1-d)
-        key = (a.dtype.str, a.shape, a.tobytes())
-        if key in self._consts and a.size <= 64:           # share small constants (shifts, bounds)
-            return self._consts[key]
-        n = self.name(base)
-        self.inits.append(numpy_helper.from_array(a, n))
-        if a.size <= 64:
-            self._consts[key] = n
-        return n
-
-    def op(self, op_type: str, inputs, base=None, **attrs) -> str:
-        out = self.name(base or op_type.lower())
-        self.nodes.append(helper.make_node(op_type, list(inputs), [out], name=self.name("n_" + op_type), **attrs))
-        return out
+    share_consts = True
+    default_dtype = I64
 
     # ---- elementwise int64 helpers
     def add(self, a, b):
@@ -229,32 +208,18 @@ class _IntGraph:
         return self.add(lp, pos)
 
 
-def build_integer_model(image: FirmwareImage) -> onnx.ModelProto:
-    """The integer step of `image` (QUANTIZATION.md section 5) as an ONNX model; checked with onnx.checker."""
-    c = image.config
-    if c["spec_version"] != 1 or c["state_bits"] not in (16, 32) or c["act_bits"] != 16 or c["weight_bits"] != 8:
-        raise ExportError(f"integer ONNX graph implements spec_version 1 int16x8 with int16 or int32 SSM state; "
-                          f"image has {c}")
-    D, E, N, K = c["d_model"], c["d_inner"], c["d_state"], c["d_conv"]
-    R, C, nl = c["dt_rank"], c["n_channels"], c["n_layers"]
-    state_bits = c["state_bits"]
-    S = {k: np.asarray(v) for k, v in image.sections.items()}
-    g = _IntGraph()
-    ins, outs = input_names(nl), output_names(nl)
-    new_states = {}
-    tab_sig = g.weight(S["lut.sigmoid"], "lut_sigmoid")
-    tab_exp = g.weight(S["lut.exp2"], "lut_exp2")
-    tab_log = g.weight(S["lut.log1px"], "lut_log1px")
+def _force_to_q12(g: IntGraph, C: int) -> str:
+    """Force -> Q12 int64 with the host rule (QUANTIZATION.md 2): sat(round_half_away(F * 4096), 21); (C,)."""
+    f64 = np.float64
+    xd = g.mul(g.op("Cast", ["x"], to=TensorProto.DOUBLE), g.const(np.array(4096.0), dtype=f64))
+    xr = g.mul(g.op("Sign", [xd]), g.op("Floor", [g.add(g.op("Abs", [xd]), g.const(np.array(0.5), dtype=f64))]))
+    xr = g.op("Clip", [xr, g.const(np.array(-2.0 ** 20), dtype=f64), g.const(np.array(2.0 ** 20 - 1), dtype=f64)])
+    return g.op("Reshape", [g.i64(xr), g.const(np.array([C], I64))], "x_q12")           # rows = channels
 
-    # ---- force -> Q12 int64 (host rule, QUANTIZATION.md 2): sat(round_half_away(F * 4096), 21)
-    xd = g.mul(g.op("Cast", ["x"], to=TensorProto.DOUBLE), g.const(np.array(4096.0), dtype=np.float64))
-    xr = g.mul(g.op("Sign", [xd]), g.op("Floor", [g.add(g.op("Abs", [xd]), g.const(np.array(0.5), dtype=np.float64))]))
-    xr = g.op("Clip", [xr, g.const(np.array(-2.0 ** 20), dtype=np.float64),
-                       g.const(np.array(2.0 ** 20 - 1), dtype=np.float64)])
-    x = g.op("Reshape", [g.i64(xr), g.const(np.array([C], I64))], "x_q12")           # rows = channels
 
-    # ---- 5.1 streaming RevIN in int64 fixed point
-    if c["revin_mode"] == 1:
+def _revin(g: IntGraph, S: dict, x: str, C: int, revin_mode: int, new_states: dict) -> str:
+    """TickStep.REVIN (spec 5.1): streaming RevIN in int64 fixed point -> zr Q16 (C, 1); sets revin_state."""
+    if revin_mode == 1:
         alpha, sa, floor, eps = (int(v) for v in S["revin.params"][:4])
         rs = g.op("Reshape", ["revin_state", g.const(np.array([C, 4], I64))])
         m, q, w, k = (g.op("Gather", [rs, g.const(np.array(i, I64))], f"rv{i}", axis=1) for i in range(4))
@@ -277,87 +242,137 @@ def build_integer_model(image: FirmwareImage) -> onnx.ModelProto:
     else:
         zr = g.mul(x, g.const(np.array(16, I64)))                                   # x << 4
         new_states["revin_state"] = g.op("Identity", ["revin_state"])
-    zr = g.op("Unsqueeze", [zr, g.const(np.array([1], I64))])                         # (C, 1)
+    return g.op("Unsqueeze", [zr, g.const(np.array([1], I64))])                       # (C, 1)
 
-    # ---- 5.2 embedding, per channel
+
+def _embedding(g: IntGraph, S: dict, zr: str) -> str:
+    """TickStep.REVIN (spec 5.2): per-channel embedding -> h int16 values (C, D)."""
     h = g.add(g.mul(zr, g.weight(S["embed.w"], "embed_w")), g.const(S["embed.b"], "embed_b"))
-    h = g.sat16(g.mulshift(h, S["embed.m"], S["embed.s"], "embed"))
+    return g.sat16(g.mulshift(h, S["embed.m"], S["embed.s"], "embed"))
 
-    def rmsnorm(h, prefix):
-        """QUANTIZATION.md 4, h int16 values (C, D)."""
+
+def _rmsnorm(g: IntGraph, S: dict, h: str, prefix: str, D: int) -> str:
+    """TickStep.NORM (spec 4) on h int16 values (C, D)."""
+    with g.tick_step(TickStep.NORM):
         ss = g.op("ReduceSum", [g.mul(h, h), g.const(np.array([-1], I64))], keepdims=1)
         v = g.op("Div", [g.add(g.mul(ss, g.const(np.array(1 << 16, I64))), g.const(np.array(D >> 1, I64))),
                          g.const(np.array(D, I64))])
         r = g.isqrt(g.add(v, g.const(np.array(int(S[prefix + ".eps"][0]), I64))))
         return g.sat16(g.div_round(g.mul(h, g.const(S[prefix + ".g"], prefix + "_g")), r))
 
-    ax1 = g.const(np.array([1], I64))
-    ax2 = g.const(np.array([2], I64))
+
+def _slice(g: IntGraph, t: str, lo: int, hi: int, base: str) -> str:
+    """t[:, lo:hi]."""
+    return g.op("Slice", [t, g.const(np.array([lo], I64)), g.const(np.array([hi], I64)),
+                          g.const(np.array([1], I64))], base)
+
+
+def _in_proj(g: IntGraph, S: dict, L: str, tag: str, u: str, E: int) -> tuple[str, str]:
+    """TickStep.IN_PROJ (5.3.2): u (C, D) -> x, z (C, E)."""
+    acc = g.op("MatMul", [u, g.weight(S[L + "in_proj.w"].T.copy(), f"{tag}_in_proj_wT")])
+    xz = g.sat16(g.mulshift(acc, S[L + "in_proj.m"], S[L + "in_proj.s"], f"{tag}_in_proj"))
+    return _slice(g, xz, 0, E, f"{tag}_x"), _slice(g, xz, E, 2 * E, f"{tag}_z")
+
+
+def _conv(g: IntGraph, S: dict, L: str, tag: str, li: int, xi: str, K: int, new_states: dict, tab_sig: str) -> str:
+    """TickStep.CONV (5.3.3-4): causal depthwise conv over [conv state, x], then SiLU -> xs (C, E)."""
+    ax1, ax2 = g.const(np.array([1], I64)), g.const(np.array([2], I64))
+    win = g.op("Concat", [g.i64(f"conv_state_{li}"), g.op("Unsqueeze", [xi, ax2])], axis=2)
+    new_states[f"conv_state_{li}"] = g.op(
+        "Cast", [g.op("Slice", [win, ax1, g.const(np.array([K], I64)), ax2])], f"{tag}_conv_new", to=TensorProto.INT16)
+    acc = g.add(g.op("ReduceSum", [g.mul(win, g.weight(S[L + "conv.w"], f"{tag}_conv_w")), ax2], keepdims=0),
+                g.const(S[L + "conv.b"], f"{tag}_conv_b"))
+    xc = g.sat16(g.mulshift(acc, S[L + "conv.m"], S[L + "conv.s"], f"{tag}_conv"))
+    return g.silu(xc, S[L + "silu_x.p"], S[L + "silu_x.o"], tab_sig)
+
+
+def _x_proj_delta(g: IntGraph, S: dict, L: str, tag: str, xs: str, R: int, N: int, tab_exp: str,
+                  tab_log: str) -> tuple[str, str, str]:
+    """TickStep.X_PROJ_DELTA (5.3.5-6): xs -> (B, C) (C, N) and Delta Q26 (C, E)."""
+    acc = g.op("MatMul", [xs, g.weight(S[L + "x_proj.w"].T.copy(), f"{tag}_x_proj_wT")])
+    dbc = g.sat16(g.mulshift(acc, S[L + "x_proj.m"], S[L + "x_proj.s"], f"{tag}_x_proj"))
+    dr = _slice(g, dbc, 0, R, f"{tag}_dr")
+    B = _slice(g, dbc, R, R + N, f"{tag}_B")
+    Cm = _slice(g, dbc, R + N, R + 2 * N, f"{tag}_C")
+    acc = g.add(g.op("MatMul", [dr, g.weight(S[L + "dt_proj.w"].T.copy(), f"{tag}_dt_proj_wT")]),
+                g.const(S[L + "dt_proj.b"], f"{tag}_dt_proj_b"))
+    dtp = g.sat16(g.mulshift(acc, S[L + "dt_proj.m"], S[L + "dt_proj.s"], f"{tag}_dt_proj"))
+    return B, Cm, g.softplus_q26(dtp, S[L + "softplus"], tab_exp, tab_log)
+
+
+def _scan(g: IntGraph, S: dict, L: str, tag: str, li: int, xs: str, B: str, Cm: str, delta: str, state_bits: int,
+          new_states: dict, tab_exp: str) -> str:
+    """TickStep.SCAN (5.3.7-8, Eq. 2): decay, state update per element, y = C h + D x -> y (C, E)."""
+    ax1, ax2 = g.const(np.array([1], I64)), g.const(np.array([2], I64))
+    sA = int(S[L + "A.shift"][0])
+    t = g.rshift_round(g.mul(g.op("Unsqueeze", [delta, ax2]), g.const(S[L + "A.q"][None], f"{tag}_Aq")), 26 + sA - 24)
+    dA = g.exp2neg_q30(t, tab_exp)
+    dx = g.sat16(g.mulshift(g.mul(delta, xs), S[L + "dx.m"], S[L + "dx.s"], f"{tag}_dx"))
+    inp = g.mulshift(g.mul(g.op("Unsqueeze", [dx, ax2]), g.op("Unsqueeze", [B, ax1])),
+                     S[L + "ssm.bm"], S[L + "ssm.bs"], f"{tag}_ssm_b")
+    hs = g.sat(g.rshift_round(g.add(g.mul(dA, g.i64(f"ssm_state_{li}")), inp), 30), state_bits)
+    new_states[f"ssm_state_{li}"] = g.op("Cast", [hs], f"{tag}_ssm_new",
+                                         to=TensorProto.INT16 if state_bits == 16 else TensorProto.INT32)
+    if state_bits == 32:                                   # 5.5: y reads the state on the int16 grid
+        hs = g.sat16(g.rshift_round(hs, 16))
+    yc = g.op("ReduceSum", [g.mulshift(g.mul(hs, g.op("Unsqueeze", [Cm, ax1])), S[L + "y.m"], S[L + "y.s"],
+                                       f"{tag}_y"), ax2], keepdims=0)
+    yd = g.mulshift(g.mul(xs, g.weight(S[L + "D.w"], f"{tag}_D_w")), S[L + "D.m"], S[L + "D.s"], f"{tag}_D")
+    return g.sat16(g.add(yc, yd))
+
+
+def _gate(g: IntGraph, S: dict, L: str, tag: str, y: str, z: str, tab_sig: str) -> str:
+    """TickStep.GATE (5.3.9): yg = y * SiLU(z)."""
+    gz = g.silu(z, S[L + "silu_z.p"], S[L + "silu_z.o"], tab_sig)
+    return g.sat16(g.mulshift(g.mul(y, gz), int(S[L + "gate"][0]), int(S[L + "gate"][1]), f"{tag}_gate"))
+
+
+def _out_proj(g: IntGraph, S: dict, L: str, tag: str, yg: str, h: str) -> str:
+    """TickStep.OUT_PROJ (5.3.10): out_proj and the residual add -> h (C, D)."""
+    o = g.mulshift(g.op("MatMul", [yg, g.weight(S[L + "out_proj.w"].T.copy(), f"{tag}_out_proj_wT")]),
+                   S[L + "out_proj.m"], S[L + "out_proj.s"], f"{tag}_out_proj")
+    return g.sat16(g.add(h, o))
+
+
+def build_integer_model(image: FirmwareImage) -> onnx.ModelProto:
+    """The integer step of `image` (QUANTIZATION.md section 5) as an ONNX model; checked with onnx.checker.
+    Node names start with their tick step's number (`s3.` = TickStep.CONV)."""
+    validate_image(image, "firmware image")
+    c = image.config
+    D, E, N, K = c["d_model"], c["d_inner"], c["d_state"], c["d_conv"]
+    R, C, nl = c["dt_rank"], c["n_channels"], c["n_layers"]
+    state_bits = c["state_bits"]
+    S = {k: np.asarray(v) for k, v in image.sections.items()}
+    g = IntGraph()
+    new_states: dict = {}
+    tab_sig = g.weight(S["lut.sigmoid"], "lut_sigmoid")
+    tab_exp = g.weight(S["lut.exp2"], "lut_exp2")
+    tab_log = g.weight(S["lut.log1px"], "lut_log1px")
+    with g.tick_step(TickStep.REVIN):
+        zr = _revin(g, S, _force_to_q12(g, C), C, c["revin_mode"], new_states)
+        h = _embedding(g, S, zr)
     for li in range(nl):
-        L = f"L{li}."
-        # 1-2. pre-norm, in_proj
-        u = rmsnorm(h, L + "norm")
-        acc = g.op("MatMul", [u, g.weight(S[L + "in_proj.w"].T.copy(), f"L{li}_in_proj_wT")])
-        xz = g.sat16(g.mulshift(acc, S[L + "in_proj.m"], S[L + "in_proj.s"], f"L{li}_in_proj"))
-        xi = g.op("Slice", [xz, g.const(np.array([0], I64)), g.const(np.array([E], I64)), ax1], f"L{li}_x")
-        z = g.op("Slice", [xz, g.const(np.array([E], I64)), g.const(np.array([2 * E], I64)), ax1], f"L{li}_z")
-        # 3. causal depthwise conv over [conv state, x]
-        win = g.op("Concat", [g.i64(f"conv_state_{li}"), g.op("Unsqueeze", [xi, ax2])], axis=2)
-        new_states[f"conv_state_{li}"] = g.op(
-            "Cast", [g.op("Slice", [win, ax1, g.const(np.array([K], I64)), ax2])], f"L{li}_conv_new",
-            to=TensorProto.INT16)
-        acc = g.add(g.op("ReduceSum", [g.mul(win, g.weight(S[L + "conv.w"], f"L{li}_conv_w")), ax2], keepdims=0),
-                    g.const(S[L + "conv.b"], f"L{li}_conv_b"))
-        xc = g.sat16(g.mulshift(acc, S[L + "conv.m"], S[L + "conv.s"], f"L{li}_conv"))
-        # 4. SiLU
-        xs = g.silu(xc, S[L + "silu_x.p"], S[L + "silu_x.o"], tab_sig)
-        # 5. x_proj -> dr, B, C
-        acc = g.op("MatMul", [xs, g.weight(S[L + "x_proj.w"].T.copy(), f"L{li}_x_proj_wT")])
-        dbc = g.sat16(g.mulshift(acc, S[L + "x_proj.m"], S[L + "x_proj.s"], f"L{li}_x_proj"))
-        dr = g.op("Slice", [dbc, g.const(np.array([0], I64)), g.const(np.array([R], I64)), ax1], f"L{li}_dr")
-        B = g.op("Slice", [dbc, g.const(np.array([R], I64)), g.const(np.array([R + N], I64)), ax1], f"L{li}_B")
-        Cm = g.op("Slice", [dbc, g.const(np.array([R + N], I64)), g.const(np.array([R + 2 * N], I64)), ax1],
-                  f"L{li}_C")
-        # 6. dt_proj + softplus -> delta Q26
-        acc = g.add(g.op("MatMul", [dr, g.weight(S[L + "dt_proj.w"].T.copy(), f"L{li}_dt_proj_wT")]),
-                    g.const(S[L + "dt_proj.b"], f"L{li}_dt_proj_b"))
-        dtp = g.sat16(g.mulshift(acc, S[L + "dt_proj.m"], S[L + "dt_proj.s"], f"L{li}_dt_proj"))
-        delta = g.softplus_q26(dtp, S[L + "softplus"], tab_exp, tab_log)
-        # 7. SSM update (Eq. 2), state per element
-        sA = int(S[L + "A.shift"][0])
-        t = g.rshift_round(g.mul(g.op("Unsqueeze", [delta, ax2]), g.const(S[L + "A.q"][None], f"L{li}_Aq")),
-                           26 + sA - 24)
-        dA = g.exp2neg_q30(t, tab_exp)
-        dx = g.sat16(g.mulshift(g.mul(delta, xs), S[L + "dx.m"], S[L + "dx.s"], f"L{li}_dx"))
-        inp = g.mulshift(g.mul(g.op("Unsqueeze", [dx, ax2]), g.op("Unsqueeze", [B, ax1])),
-                         S[L + "ssm.bm"], S[L + "ssm.bs"], f"L{li}_ssm_b")
-        hs = g.sat(g.rshift_round(g.add(g.mul(dA, g.i64(f"ssm_state_{li}")), inp), 30), state_bits)
-        new_states[f"ssm_state_{li}"] = g.op("Cast", [hs], f"L{li}_ssm_new",
-                                             to=TensorProto.INT16 if state_bits == 16 else TensorProto.INT32)
-        if state_bits == 32:                                   # 5.5: y reads the state on the int16 grid
-            hs = g.sat16(g.rshift_round(hs, 16))
-        # 8. y = C h + D x, one requantisation per state element
-        yc = g.op("ReduceSum", [g.mulshift(g.mul(hs, g.op("Unsqueeze", [Cm, ax1])), S[L + "y.m"], S[L + "y.s"],
-                                           f"L{li}_y"), ax2], keepdims=0)
-        yd = g.mulshift(g.mul(xs, g.weight(S[L + "D.w"], f"L{li}_D_w")), S[L + "D.m"], S[L + "D.s"], f"L{li}_D")
-        y = g.sat16(g.add(yc, yd))
-        # 9. gate, 10. out_proj + residual
-        gz = g.silu(z, S[L + "silu_z.p"], S[L + "silu_z.o"], tab_sig)
-        yg = g.sat16(g.mulshift(g.mul(y, gz), int(S[L + "gate"][0]), int(S[L + "gate"][1]), f"L{li}_gate"))
-        o = g.mulshift(g.op("MatMul", [yg, g.weight(S[L + "out_proj.w"].T.copy(), f"L{li}_out_proj_wT")]),
-                       S[L + "out_proj.m"], S[L + "out_proj.s"], f"L{li}_out_proj")
-        h = g.sat16(g.add(h, o))
-
-    # ---- 5.4 output: int16 feature, dequantized at the boundary
-    feat = g.op("Cast", [g.op("Reshape", [rmsnorm(h, "norm_f"), g.const(np.array([1, C * D], I64))])], "feat_q",
-                to=TensorProto.INT16)
-    g.nodes.append(helper.make_node(
-        "DequantizeLinear", [feat, g.const(np.array(act_scale(image, "feat"), np.float32), "feat_scale",
-                                           dtype=np.float32), g.const(np.array(0, np.int16), "feat_zp", np.int16)],
-        ["feature"], name="feature_dequantize"))
-    for name, out in zip(ins[1:], outs[1:]):
-        g.nodes.append(helper.make_node("Identity", [new_states[name]], [out], name=out + "_identity"))
-
+        L, tag = f"L{li}.", f"L{li}"
+        u = _rmsnorm(g, S, h, L + "norm", D)
+        with g.tick_step(TickStep.IN_PROJ):
+            xi, z = _in_proj(g, S, L, tag, u, E)
+        with g.tick_step(TickStep.CONV):
+            xs = _conv(g, S, L, tag, li, xi, K, new_states, tab_sig)
+        with g.tick_step(TickStep.X_PROJ_DELTA):
+            B, Cm, delta = _x_proj_delta(g, S, L, tag, xs, R, N, tab_exp, tab_log)
+        with g.tick_step(TickStep.SCAN):
+            y = _scan(g, S, L, tag, li, xs, B, Cm, delta, state_bits, new_states, tab_exp)
+        with g.tick_step(TickStep.GATE):
+            yg = _gate(g, S, L, tag, y, z, tab_sig)
+        with g.tick_step(TickStep.OUT_PROJ):
+            h = _out_proj(g, S, L, tag, yg, h)
+    # spec 5.4: the int16 feature, dequantized at the boundary
+    feat = g.op("Cast", [g.op("Reshape", [_rmsnorm(g, S, h, "norm_f", D), g.const(np.array([1, C * D], I64))])],
+                "feat_q", to=TensorProto.INT16)
+    g.output("DequantizeLinear", [feat, g.const(np.array(act_scale(image, "feat"), np.float32), "feat_scale",
+                                                dtype=np.float32), g.const(np.array(0, np.int16), "feat_zp", np.int16)],
+             "feature")
+    g.state_outputs(new_states, input_names(nl)[1:], output_names(nl)[1:])
     ssm_t = TensorProto.INT16 if state_bits == 16 else TensorProto.INT32
     return step_graph_model(g.nodes, g.inits, {"C": C, "D": D, "E": E, "N": N, "K": K, "n_layers": nl},
                             {"revin": TensorProto.INT64, "conv": TensorProto.INT16, "ssm": ssm_t},
@@ -367,6 +382,7 @@ def build_integer_model(image: FirmwareImage) -> onnx.ModelProto:
 
 
 def export_integer(image: FirmwareImage, path) -> onnx.ModelProto:
+    """Build the integer graph of `image` and write it to `path` atomically."""
     model = build_integer_model(image)
-    _atomic_save(model, Path(path))
+    save_model(model, path)
     return model

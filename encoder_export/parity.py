@@ -14,12 +14,14 @@ import onnxruntime as ort
 import torch
 from tqdm import tqdm
 
+from integer_step import IntegerStep, quantize_input
 from tacmamba.encoder import TacMambaEncoder
 
-from .integer_kernel import IntegerStep, quantize_input
+from .errors import ExportError
 
 
 def ort_session(model_path_or_bytes, threads: int = 1) -> ort.InferenceSession:
+    """An onnxruntime CPU session of a model file or its bytes, `threads` intra/inter-op threads."""
     so = ort.SessionOptions()
     so.intra_op_num_threads = threads
     so.inter_op_num_threads = threads
@@ -62,7 +64,7 @@ def zero_states(sess: ort.InferenceSession) -> list[np.ndarray]:
     out = []
     for i in sess.get_inputs()[1:]:
         if i.type not in _ORT_DTYPES or not all(isinstance(d, int) for d in i.shape):
-            raise ValueError(f"state input {i.name!r}: unsupported type {i.type} or symbolic shape {i.shape}")
+            raise ExportError(f"state input {i.name!r}: unsupported type {i.type} or symbolic shape {i.shape}")
         out.append(np.zeros(i.shape, _ORT_DTYPES[i.type]))
     return out
 
@@ -174,6 +176,7 @@ def integer_parity(kernel: IntegerStep, encoder, x, float_rollout, f_int8=None, 
 
 
 def lsb_distribution(v: np.ndarray) -> dict:
+    """max / median / mean of |difference| in LSB, and the fractions exactly equal and within 1 LSB."""
     v = np.asarray(v)
     return {"max": int(v.max()), "median": float(np.median(v)), "mean": float(v.mean()),
             "frac_exact": float(np.mean(v == 0)), "frac_within_1": float(np.mean(v <= 1))}

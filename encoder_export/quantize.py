@@ -1,31 +1,36 @@
 """Float encoder + calibration ranges -> the integer step's constants, as a FirmwareImage (QUANTIZATION.md).
 
 `quantize_encoder` is the single place where scales, int8 weights, int64 biases, multipliers/shifts and
-tables are made; the firmware image, the C header, the numpy integer kernel and the ONNX models (integer
-and float-QDQ) are all built from its output, so they cannot disagree about a constant.
+tables are made; the firmware image, the C header, the integer kernels and the ONNX models (integer and
+float-QDQ) are all built from its output, so they cannot disagree about a constant. It runs as named steps
+in the order of the tick (integer_step.tick_steps.TickStep), one function per step.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from integer_step.errors import QuantizationError
+from integer_step.fixed_point import quantize_multiplier, quantize_multipliers
+from integer_step.image_format import FirmwareImage
+from integer_step.image_layout import LAYER_SCALES, SPEC_VERSION, act_scale, image_meta
+from integer_step.lut import LN2, exp2_table, log1px_table, sigmoid_table
 from tacmamba.config import EncoderConfig
 from tacmamba.encoder import TacMambaEncoder
 
-from .errors import QuantizationError
-from .firmware_image import FirmwareImage
 from .firmware_profile import FirmwareProfile, check_config
-from .fixed_point import quantize_multiplier, quantize_multipliers
-from .lut import LN2, exp2_table, log1px_table, sigmoid_table
 
-SPEC_VERSION = 1
+__all__ = ["SPEC_VERSION", "act_scale", "image_encoder_config", "image_meta", "quantize_encoder"]
+
 ACT_MAX = 32767.0
 INPUT_FRAC_BITS = 12
 Z_FRAC_BITS = 16
 DELTA_FRAC_BITS = 26
+STATE_BITS = (16, 32)
 
 
 def _act_scale(max_abs, headroom: float):
@@ -35,7 +40,7 @@ def _act_scale(max_abs, headroom: float):
 
 
 def _weight_q(w: np.ndarray):
-    """Per-output-channel (axis 0) symmetric int8: (int8 weights, float scales)."""
+    """Per-output-channel (axis 0) symmetric int8: (int8 weights of w's shape, float scales (w.shape[0],))."""
     w = np.asarray(w, dtype=np.float64)
     flat = w.reshape(w.shape[0], -1)
     amax = np.abs(flat).max(axis=1)
@@ -45,20 +50,192 @@ def _weight_q(w: np.ndarray):
 
 
 def _bias_q(b: np.ndarray, acc_scale: np.ndarray, what: str, limit_bits: int = 47):
+    """Float bias -> int64 at the accumulator's scale; |b| >= 2^limit_bits LSB is a QuantizationError."""
     q = np.round(np.asarray(b, np.float64) / acc_scale)
     if np.abs(q).max(initial=0) >= 2.0 ** limit_bits:
         raise QuantizationError(f"{what}: bias {np.abs(q).max():.3g} LSB exceeds 2^{limit_bits}")
     return q.astype(np.int64)
 
 
-def _ms(ratio, bits, what):
-    m, s = quantize_multipliers(ratio, bits, what)
-    return m, s
-
-
 def _pair(ratio, bits, what):
+    """One real ratio -> the int32 [M, s] pair section."""
     m, s = quantize_multiplier(float(ratio), bits, what)
     return np.array([m, s], np.int32)
+
+
+@dataclass
+class _Build:
+    """What the steps share: the float weights, the calibrated ranges, and the sections and scales made so far."""
+
+    cfg: EncoderConfig
+    sd: dict                     # state_dict as float64 numpy
+    ranges: dict
+    headroom: float
+    state_headroom: float
+    fine: float                  # 2^16 for the int32 state variant (spec 5.5), else 1
+    sec: dict = field(default_factory=dict)
+    scales: dict = field(default_factory=dict)
+
+    def weight(self, prefix: str, w: np.ndarray, in_scale, out_scale, bits: int, bias=None) -> None:
+        """Per-output-channel int8 weight `prefix.w`, its requantisation `prefix.m`/`.s` from in_scale x weight
+        scale to out_scale (M31 or M15), optional int64 bias `prefix.b`, and the float `prefix.wscale`."""
+        wq, wsc = _weight_q(w)
+        self.sec[prefix + ".w"] = wq
+        if bias is not None:
+            self.sec[prefix + ".b"] = _bias_q(bias, in_scale * wsc, prefix + ".b")
+        self.sec[prefix + ".m"], self.sec[prefix + ".s"] = quantize_multipliers(in_scale * wsc / out_scale, bits,
+                                                                                prefix)
+        self.sec[prefix + ".wscale"] = wsc.astype(np.float32)
+
+    def norm(self, prefix: str, weight: np.ndarray, s_in: float, s_out: float) -> None:
+        """TickStep.NORM (spec 4): gains g = round(256 w / s_out) and the integer eps."""
+        g = np.round(256.0 * weight / s_out)
+        if np.abs(g).max() >= 2.0 ** 31:
+            raise QuantizationError(f"{prefix}.g: |256 w / scale| = {np.abs(g).max():.3g} does not fit int32")
+        self.sec[f"{prefix}.g"] = g.astype(np.int32)
+        self.sec[f"{prefix}.eps"] = np.array([max(1, round(self.cfg.rms_norm_eps * 2.0 ** 16 / s_in ** 2))],
+                                             np.int64)
+
+
+def _quantize_revin(b: _Build, revin_eps: float) -> None:
+    """TickStep.REVIN (spec 5.1): alpha = round((1 - beta) 2^sa) with alpha in [2^15, 2^16), floor, eps."""
+    cfg = b.cfg
+    if cfg.revin != "streaming":
+        b.sec["revin.params"] = np.zeros(5, np.int64)
+        return
+    one_minus = 1.0 - cfg.revin_beta
+    sa = 16 - math.frexp(one_minus)[1]
+    alpha = round(one_minus * 2.0 ** sa)
+    if alpha == 1 << 16:
+        sa -= 1
+        alpha = round(one_minus * 2.0 ** sa)
+    if not (1 << 15) <= alpha < (1 << 16) or not 1 <= sa <= 62:
+        raise QuantizationError(f"RevIN 1 - beta = {one_minus:.3g} cannot be held as a 16-bit multiplier")
+    sigma_floor = round(cfg.revin_sigma_floor_N * 2.0 ** 20)
+    b.sec["revin.params"] = np.array([alpha, sa, sigma_floor, round(revin_eps * 2.0 ** 24), 0], np.int64)
+
+
+def _quantize_embedding(b: _Build) -> None:
+    """TickStep.REVIN (spec 5.2): the embedding with the RevIN affine folded in, per (channel, d), M15."""
+    C, D = b.cfg.n_channels, b.cfg.d_model
+    gamma, beta_aff = b.sd["revin.affine_weight"], b.sd["revin.affine_bias"]
+    We, be = b.sd["embed.weight"][:, 0], b.sd["embed.bias"]
+    w_fold = gamma[:, None] * We[None, :]                       # (C, D)
+    b_fold = beta_aff[:, None] * We[None, :] + be[None, :]
+    s_z, s_h = 2.0 ** -Z_FRAC_BITS, b.scales["resid"]
+    wq, wsc = _weight_q(w_fold.reshape(-1, 1))
+    wq, wsc = wq.reshape(C, D), wsc.reshape(C, D)
+    b.sec["embed.w"] = wq
+    b.sec["embed.b"] = _bias_q(b_fold, s_z * wsc, "embed.b")
+    b.sec["embed.m"], b.sec["embed.s"] = quantize_multipliers(s_z * wsc / s_h, 15, "embed")
+    b.sec["embed.wscale"] = wsc.astype(np.float32)
+
+
+def _layer_scales(b: _Build, li: int) -> tuple[dict, np.ndarray, np.ndarray]:
+    """Per-tensor int16 scales of layer li, and the per-channel dx (E,) and per-element state (E, N) scales."""
+    sc = {n: float(_act_scale(b.ranges[f"L{li}.{n}"], b.headroom)) for n in LAYER_SCALES}
+    s_dx = _act_scale(b.ranges[f"L{li}.dx"], b.state_headroom)
+    s_ssm = _act_scale(b.ranges[f"L{li}.ssm"], b.state_headroom)
+    # A stored-state LSB finer than one LSB of the input product dx * B buys nothing and would need a
+    # left shift in the update (elements that calibration never excited have a ~0 range).
+    s_ssm = np.maximum(s_ssm, 2.0 * s_dx[:, None] * sc["B"] * b.fine)
+    for n, v in sc.items():
+        b.scales[f"L{li}.{n}"] = v
+    return sc, s_dx, s_ssm
+
+
+def _quantize_in_proj(b: _Build, L: str, mx: str, sc: dict) -> None:
+    """TickStep.IN_PROJ (5.3.2): u -> (x, z), M31."""
+    E = b.cfg.d_inner
+    out_s = np.concatenate([np.full(E, sc["x"]), np.full(E, sc["z"])])
+    b.weight(L + "in_proj", b.sd[mx + "in_proj.weight"], sc["u"], out_s, 31)
+
+
+def _quantize_conv(b: _Build, L: str, mx: str, sc: dict) -> None:
+    """TickStep.CONV (5.3.3-4): depthwise conv with bias (M15), then SiLU of xc."""
+    b.weight(L + "conv", b.sd[mx + "conv1d.weight"][:, 0, :], sc["x"], sc["xc"], 15, bias=b.sd[mx + "conv1d.bias"])
+    b.sec[L + "silu_x.p"] = _pair(sc["xc"] * 16 * 65536, 31, L + "silu_x.p")
+    b.sec[L + "silu_x.o"] = _pair(sc["xc"] / (32768.0 * sc["xs"]), 31, L + "silu_x.o")
+
+
+def _quantize_x_proj_delta(b: _Build, L: str, mx: str, sc: dict, li: int) -> None:
+    """TickStep.X_PROJ_DELTA (5.3.5-6): x_proj -> (dr, B, C) M31; dt_proj M15; softplus -> Delta Q26."""
+    R, N = b.cfg.dt_rank_resolved, b.cfg.d_state
+    out_s = np.concatenate([np.full(R, sc["dr"]), np.full(N, sc["B"]), np.full(N, sc["C"])])
+    b.weight(L + "x_proj", b.sd[mx + "x_proj.weight"], sc["xs"], out_s, 31)
+    b.weight(L + "dt_proj", b.sd[mx + "dt_proj.weight"], sc["dr"], sc["dtp"], 15, bias=b.sd[mx + "dt_proj.bias"])
+    if b.ranges[f"L{li}.dtp"] * b.headroom >= 31.0:
+        raise QuantizationError(f"L{li}.dtp: pre-softplus range {b.ranges[f'L{li}.dtp']:.3g} gives Delta >= 32, "
+                                "which Q26 int32 cannot hold")
+    mt, st = quantize_multiplier(sc["dtp"] * 2.0 ** 24 / LN2, 31, L + "softplus.t")
+    mv, sv = quantize_multiplier(sc["dtp"] * 2.0 ** DELTA_FRAC_BITS, 31, L + "softplus.v")
+    b.sec[L + "softplus"] = np.array([mt, st, mv, sv], np.int32)
+
+
+def _quantize_scan(b: _Build, L: str, mx: str, sc: dict, s_dx: np.ndarray, s_ssm: np.ndarray, li: int) -> None:
+    """TickStep.SCAN (5.3.7-8): |A| / ln 2 in Q(sA), dx, the state input and y = C h + D x requantisations."""
+    a_abs = np.exp(b.sd[mx + "A_log"]) / LN2                   # |A| / ln 2, (E, N)
+    sA = 31 - math.frexp(float(a_abs.max()))[1]
+    if sA < 2:
+        raise QuantizationError(f"L{li}.A: max |A| = {a_abs.max() * LN2:.3g} too large for Q(sA >= 2)")
+    b.sec[L + "A.q"] = np.minimum(np.round(a_abs * 2.0 ** sA), 2**31 - 1).astype(np.int32)
+    b.sec[L + "A.shift"] = np.array([sA], np.int32)
+    b.sec[L + "dx.m"], b.sec[L + "dx.s"] = quantize_multipliers(2.0 ** -DELTA_FRAC_BITS * sc["xs"] / s_dx, 15,
+                                                                L + "dx")
+    b.sec[L + "ssm.bm"], b.sec[L + "ssm.bs"] = quantize_multipliers(
+        s_dx[:, None] * sc["B"] * 2.0 ** 30 * b.fine / s_ssm, 31, L + "ssm.b")
+    # one requantisation per state element because each has its own scale
+    b.sec[L + "y.m"], b.sec[L + "y.s"] = quantize_multipliers(s_ssm * sc["C"] / sc["y"], 31, L + "y")
+    E = b.cfg.d_inner
+    dq, dsc = _weight_q(b.sd[mx + "D"].reshape(-1, 1))
+    b.sec[L + "D.w"] = dq.reshape(E)
+    b.sec[L + "D.m"], b.sec[L + "D.s"] = quantize_multipliers(sc["xs"] * dsc / sc["y"], 31, L + "D")
+    b.sec[L + "D.wscale"] = dsc.astype(np.float32)
+
+
+def _quantize_gate(b: _Build, L: str, sc: dict) -> None:
+    """TickStep.GATE (5.3.9): SiLU(z) and the y * g requantisation."""
+    b.sec[L + "silu_z.p"] = _pair(sc["z"] * 16 * 65536, 31, L + "silu_z.p")
+    b.sec[L + "silu_z.o"] = _pair(sc["z"] / (32768.0 * sc["g"]), 31, L + "silu_z.o")
+    b.sec[L + "gate"] = _pair(sc["y"] * sc["g"] / sc["yg"], 31, L + "gate")
+
+
+def _quantize_out_proj(b: _Build, L: str, mx: str, sc: dict) -> None:
+    """TickStep.OUT_PROJ (5.3.10): into the residual scale, M31."""
+    b.weight(L + "out_proj", b.sd[mx + "out_proj.weight"], sc["yg"], b.scales["resid"], 31)
+
+
+def _quantize_layer(b: _Build, li: int) -> None:
+    """One Mamba block's sections, step by step (spec 5.3), in the image's section order."""
+    p, L = f"layers.{li}.", f"L{li}."
+    mx = p + "mixer."
+    sc, s_dx, s_ssm = _layer_scales(b, li)
+    b.norm(L + "norm", b.sd[p + "norm.weight"], b.scales["resid"], sc["u"])
+    _quantize_in_proj(b, L, mx, sc)
+    _quantize_conv(b, L, mx, sc)
+    _quantize_x_proj_delta(b, L, mx, sc, li)
+    _quantize_scan(b, L, mx, sc, s_dx, s_ssm, li)
+    _quantize_gate(b, L, sc)
+    _quantize_out_proj(b, L, mx, sc)
+    b.sec[L + "dx.scale"] = s_dx.astype(np.float32)
+    b.sec[L + "ssm.scale"] = s_ssm.astype(np.float32)
+
+
+def _header_config(cfg: EncoderConfig, ssm_state_bits: int) -> dict:
+    """The image header's config words (integer_step.image_format.CONFIG_FIELDS)."""
+    return {"d_model": cfg.d_model, "n_layers": cfg.n_layers, "d_state": cfg.d_state, "d_conv": cfg.d_conv,
+            "d_inner": cfg.d_inner, "dt_rank": cfg.dt_rank_resolved, "n_channels": cfg.n_channels,
+            "revin_mode": 1 if cfg.revin == "streaming" else 0, "state_bits": ssm_state_bits, "act_bits": 16,
+            "weight_bits": 8, "input_frac_bits": INPUT_FRAC_BITS, "z_frac_bits": Z_FRAC_BITS,
+            "delta_frac_bits": DELTA_FRAC_BITS, "spec_version": SPEC_VERSION}
+
+
+def _meta_section(b: _Build, ssm_state_bits: int, calibration_info: dict | None) -> np.ndarray:
+    meta = {"encoder_config": b.cfg.to_dict(), "spec_version": SPEC_VERSION, "headroom": b.headroom,
+            "state_headroom": b.state_headroom, "ssm_state_bits": ssm_state_bits,
+            "act_scale_names": sorted(b.scales), "act_scales": {k: b.scales[k] for k in sorted(b.scales)},
+            "calibration": calibration_info or {}}
+    return np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), np.uint8).copy()
 
 
 def quantize_encoder(encoder: TacMambaEncoder, ranges: dict, headroom: float = 1.25, state_headroom: float = 1.5,
@@ -70,160 +247,32 @@ def quantize_encoder(encoder: TacMambaEncoder, ranges: dict, headroom: float = 1
     state_headroom: the same for the SSM state and dx. Larger, because the slow modes (time constants up
         to 1e4 ticks) keep growing with the history length and a saturated state is a lasting error; the
         calibration streams should be at least as long as the deployed history.
-    ssm_state_bits: 16 (the scheme of the issue) or 32 (QUANTIZATION.md 5.5: the same scale refined by
-        2^16, which removes the int16 dead band of the slowest modes at twice the state RAM).
+    ssm_state_bits: 16 (default) or 32 (QUANTIZATION.md 5.5: the same scale refined by 2^16, which removes
+        the int16 dead band of the slowest modes at twice the state RAM).
+    The config is checked against the firmware profile (sizes, memory) before anything is quantized.
     """
-    if ssm_state_bits not in (16, 32):
+    if ssm_state_bits not in STATE_BITS:
         raise QuantizationError(f"ssm_state_bits = {ssm_state_bits!r}: supported are 16 and 32")
-    fine = 2.0 ** 16 if ssm_state_bits == 32 else 1.0
     cfg: EncoderConfig = encoder.config
     check_config(cfg, profile)
-    D, E, N, K, R, C = cfg.d_model, cfg.d_inner, cfg.d_state, cfg.d_conv, cfg.dt_rank_resolved, cfg.n_channels
-    sec: dict = {}
-    scales: dict = {}
-    sd = {k: v.detach().double().numpy() for k, v in encoder.state_dict().items()}
-    s_z = 2.0 ** -Z_FRAC_BITS
-    s_h = float(_act_scale(ranges["resid"], headroom))
-    scales["resid"] = s_h
-
-    # --- RevIN (5.1): alpha = round((1 - beta) 2^sa) with alpha in [2^15, 2^16)
-    if cfg.revin == "streaming":
-        one_minus = 1.0 - cfg.revin_beta
-        sa = 16 - math.frexp(one_minus)[1]
-        alpha = round(one_minus * 2.0 ** sa)
-        if alpha == 1 << 16:
-            sa -= 1
-            alpha = round(one_minus * 2.0 ** sa)
-        if not (1 << 15) <= alpha < (1 << 16) or not 1 <= sa <= 62:
-            raise QuantizationError(f"RevIN 1 - beta = {one_minus:.3g} cannot be held as a 16-bit multiplier")
-        sigma_floor = round(cfg.revin_sigma_floor_N * 2.0 ** 20)
-        eps = round(encoder.revin.eps * 2.0 ** 24)
-        sec["revin.params"] = np.array([alpha, sa, sigma_floor, eps, 0], np.int64)
-    else:
-        sec["revin.params"] = np.zeros(5, np.int64)
-
-    # --- embedding with the RevIN affine folded in (5.2), M15
-    gamma, beta_aff = sd["revin.affine_weight"], sd["revin.affine_bias"]
-    We, be = sd["embed.weight"][:, 0], sd["embed.bias"]
-    w_fold = gamma[:, None] * We[None, :]                       # (C, D)
-    b_fold = beta_aff[:, None] * We[None, :] + be[None, :]
-    wq, wsc = _weight_q(w_fold.reshape(-1, 1))
-    wq, wsc = wq.reshape(C, D), wsc.reshape(C, D)
-    sec["embed.w"] = wq
-    sec["embed.b"] = _bias_q(b_fold, s_z * wsc, "embed.b")
-    sec["embed.m"], sec["embed.s"] = _ms(s_z * wsc / s_h, 15, "embed")
-    sec["embed.wscale"] = wsc.astype(np.float32)
-
-    def norm_sections(prefix, weight, s_in, s_out):
-        g = np.round(256.0 * weight / s_out)
-        if np.abs(g).max() >= 2.0 ** 31:
-            raise QuantizationError(f"{prefix}.g: |256 w / scale| = {np.abs(g).max():.3g} does not fit int32")
-        sec[f"{prefix}.g"] = g.astype(np.int32)
-        sec[f"{prefix}.eps"] = np.array([max(1, round(cfg.rms_norm_eps * 2.0 ** 16 / s_in ** 2))], np.int64)
-
+    b = _Build(cfg=cfg, sd={k: v.detach().double().numpy() for k, v in encoder.state_dict().items()},
+               ranges=ranges, headroom=headroom, state_headroom=state_headroom,
+               fine=2.0 ** 16 if ssm_state_bits == 32 else 1.0)
+    b.scales["resid"] = float(_act_scale(ranges["resid"], headroom))
+    _quantize_revin(b, encoder.revin.eps)
+    _quantize_embedding(b)
     for li in range(cfg.n_layers):
-        p = f"layers.{li}."
-        mx = p + "mixer."
-        L = f"L{li}."
-        sc = {n: float(_act_scale(ranges[f"L{li}.{n}"], headroom))
-              for n in ("u", "x", "z", "xc", "xs", "dr", "B", "C", "dtp", "y", "g", "yg")}
-        s_dx = _act_scale(ranges[f"L{li}.dx"], state_headroom)
-        s_ssm = _act_scale(ranges[f"L{li}.ssm"], state_headroom)
-        # A stored-state LSB finer than one LSB of the input product dx * B buys nothing and would need a
-        # left shift in the update (elements that calibration never excited have a ~0 range).
-        s_ssm = np.maximum(s_ssm, 2.0 * s_dx[:, None] * float(_act_scale(ranges[f"L{li}.B"], headroom)) * fine)
-        for n, v in sc.items():
-            scales[f"L{li}.{n}"] = v
-        # 1. pre-norm
-        norm_sections(L + "norm", sd[p + "norm.weight"], s_h, sc["u"])
-        # 2. in_proj
-        wq, wsc = _weight_q(sd[mx + "in_proj.weight"])
-        out_s = np.concatenate([np.full(E, sc["x"]), np.full(E, sc["z"])])
-        sec[L + "in_proj.w"] = wq
-        sec[L + "in_proj.m"], sec[L + "in_proj.s"] = _ms(sc["u"] * wsc / out_s, 31, L + "in_proj")
-        sec[L + "in_proj.wscale"] = wsc.astype(np.float32)
-        # 3. conv (M15 with bias)
-        wq, wsc = _weight_q(sd[mx + "conv1d.weight"][:, 0, :])
-        sec[L + "conv.w"] = wq
-        sec[L + "conv.b"] = _bias_q(sd[mx + "conv1d.bias"], sc["x"] * wsc, L + "conv.b")
-        sec[L + "conv.m"], sec[L + "conv.s"] = _ms(sc["x"] * wsc / sc["xc"], 15, L + "conv")
-        sec[L + "conv.wscale"] = wsc.astype(np.float32)
-        # 4. SiLU of xc
-        sec[L + "silu_x.p"] = _pair(sc["xc"] * 16 * 65536, 31, L + "silu_x.p")
-        sec[L + "silu_x.o"] = _pair(sc["xc"] / (32768.0 * sc["xs"]), 31, L + "silu_x.o")
-        # 5. x_proj
-        wq, wsc = _weight_q(sd[mx + "x_proj.weight"])
-        out_s = np.concatenate([np.full(R, sc["dr"]), np.full(N, sc["B"]), np.full(N, sc["C"])])
-        sec[L + "x_proj.w"] = wq
-        sec[L + "x_proj.m"], sec[L + "x_proj.s"] = _ms(sc["xs"] * wsc / out_s, 31, L + "x_proj")
-        sec[L + "x_proj.wscale"] = wsc.astype(np.float32)
-        # 6. dt_proj + softplus
-        wq, wsc = _weight_q(sd[mx + "dt_proj.weight"])
-        sec[L + "dt_proj.w"] = wq
-        sec[L + "dt_proj.b"] = _bias_q(sd[mx + "dt_proj.bias"], sc["dr"] * wsc, L + "dt_proj.b")
-        sec[L + "dt_proj.m"], sec[L + "dt_proj.s"] = _ms(sc["dr"] * wsc / sc["dtp"], 15, L + "dt_proj")
-        sec[L + "dt_proj.wscale"] = wsc.astype(np.float32)
-        if ranges[f"L{li}.dtp"] * headroom >= 31.0:
-            raise QuantizationError(f"L{li}.dtp: pre-softplus range {ranges[f'L{li}.dtp']:.3g} gives Delta >= 32, "
-                                    "which Q26 int32 cannot hold")
-        mt, st = quantize_multiplier(sc["dtp"] * 2.0 ** 24 / LN2, 31, L + "softplus.t")
-        mv, sv = quantize_multiplier(sc["dtp"] * 2.0 ** DELTA_FRAC_BITS, 31, L + "softplus.v")
-        sec[L + "softplus"] = np.array([mt, st, mv, sv], np.int32)
-        # 7. SSM
-        a_abs = np.exp(sd[mx + "A_log"]) / LN2                   # |A| / ln 2, (E, N)
-        sA = 31 - math.frexp(float(a_abs.max()))[1]
-        if sA < 2:
-            raise QuantizationError(f"L{li}.A: max |A| = {a_abs.max() * LN2:.3g} too large for Q(sA >= 2)")
-        aq = np.round(a_abs * 2.0 ** sA)
-        sec[L + "A.q"] = np.minimum(aq, 2**31 - 1).astype(np.int32)
-        sec[L + "A.shift"] = np.array([sA], np.int32)
-        sec[L + "dx.m"], sec[L + "dx.s"] = _ms(2.0 ** -DELTA_FRAC_BITS * sc["xs"] / s_dx, 15, L + "dx")
-        sec[L + "ssm.bm"], sec[L + "ssm.bs"] = _ms(s_dx[:, None] * sc["B"] * 2.0 ** 30 * fine / s_ssm, 31,
-                                                   L + "ssm.b")
-        # 8. y = C h + D x, one requantisation per state element (each has its own scale)
-        sec[L + "y.m"], sec[L + "y.s"] = _ms(s_ssm * sc["C"] / sc["y"], 31, L + "y")
-        dq, dsc = _weight_q(sd[mx + "D"].reshape(-1, 1))
-        sec[L + "D.w"] = dq.reshape(E)
-        sec[L + "D.m"], sec[L + "D.s"] = _ms(sc["xs"] * dsc / sc["y"], 31, L + "D")
-        sec[L + "D.wscale"] = dsc.astype(np.float32)
-        # 9. gate
-        sec[L + "silu_z.p"] = _pair(sc["z"] * 16 * 65536, 31, L + "silu_z.p")
-        sec[L + "silu_z.o"] = _pair(sc["z"] / (32768.0 * sc["g"]), 31, L + "silu_z.o")
-        sec[L + "gate"] = _pair(sc["y"] * sc["g"] / sc["yg"], 31, L + "gate")
-        # 10. out_proj into the residual scale
-        wq, wsc = _weight_q(sd[mx + "out_proj.weight"])
-        sec[L + "out_proj.w"] = wq
-        sec[L + "out_proj.m"], sec[L + "out_proj.s"] = _ms(sc["yg"] * wsc / s_h, 31, L + "out_proj")
-        sec[L + "out_proj.wscale"] = wsc.astype(np.float32)
-        sec[L + "dx.scale"] = s_dx.astype(np.float32)
-        sec[L + "ssm.scale"] = s_ssm.astype(np.float32)
-
-    s_feat = float(_act_scale(ranges["feat"], headroom))
-    scales["feat"] = s_feat
-    norm_sections("norm_f", sd["norm_f.weight"], s_h, s_feat)
-    sec["lut.sigmoid"] = sigmoid_table()
-    sec["lut.exp2"] = exp2_table()
-    sec["lut.log1px"] = log1px_table()
-    sec["act.scales"] = np.array([scales[k] for k in sorted(scales)], np.float32)
-    meta = {"encoder_config": cfg.to_dict(), "spec_version": SPEC_VERSION, "headroom": headroom,
-            "state_headroom": state_headroom, "ssm_state_bits": ssm_state_bits,
-            "act_scale_names": sorted(scales), "act_scales": {k: scales[k] for k in sorted(scales)},
-            "calibration": calibration_info or {}}
-    sec["meta.json"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), np.uint8).copy()
-    config = {"d_model": D, "n_layers": cfg.n_layers, "d_state": N, "d_conv": K, "d_inner": E, "dt_rank": R,
-              "n_channels": C, "revin_mode": 1 if cfg.revin == "streaming" else 0, "state_bits": ssm_state_bits,
-              "act_bits": 16, "weight_bits": 8, "input_frac_bits": INPUT_FRAC_BITS, "z_frac_bits": Z_FRAC_BITS,
-              "delta_frac_bits": DELTA_FRAC_BITS, "spec_version": SPEC_VERSION}
-    return FirmwareImage(config=config, sections=sec)
-
-
-def image_meta(image: FirmwareImage) -> dict:
-    return json.loads(bytes(np.asarray(image["meta.json"]).tobytes()).decode("utf-8"))
+        _quantize_layer(b, li)
+    b.scales["feat"] = float(_act_scale(ranges["feat"], headroom))
+    b.norm("norm_f", b.sd["norm_f.weight"], b.scales["resid"], b.scales["feat"])
+    b.sec["lut.sigmoid"] = sigmoid_table()
+    b.sec["lut.exp2"] = exp2_table()
+    b.sec["lut.log1px"] = log1px_table()
+    b.sec["act.scales"] = np.array([b.scales[k] for k in sorted(b.scales)], np.float32)
+    b.sec["meta.json"] = _meta_section(b, ssm_state_bits, calibration_info)
+    return FirmwareImage(config=_header_config(cfg, ssm_state_bits), sections=b.sec)
 
 
 def image_encoder_config(image: FirmwareImage) -> EncoderConfig:
+    """The float encoder's config stored in the image's meta.json."""
     return EncoderConfig.from_dict(image_meta(image)["encoder_config"])
-
-
-def act_scale(image: FirmwareImage, name: str) -> float:
-    return float(image_meta(image)["act_scales"][name])

@@ -100,7 +100,7 @@ def build_image(d_model: int, n_layers: int, seed: int = 0, calib_ticks: int = 6
 
 def probe_stream(n_ticks: int, seed: int = 0) -> np.ndarray:
     """Q12 force samples of a button episode around its first press (so saturating paths are exercised)."""
-    from encoder_export.integer_kernel import quantize_input
+    from integer_step import quantize_input
     from tactile_data import GeneratorConfig, generate_batch
 
     x, labels = generate_batch(GeneratorConfig(task="button", length_ticks=1000), 1, seed)
@@ -113,17 +113,18 @@ def probe_stream(n_ticks: int, seed: int = 0) -> np.ndarray:
 def measure_kernel(image, cpu: str, xq: np.ndarray, warmup: np.ndarray | None = None,
                    work_dir: Path | None = None, check_reference: bool = True) -> KernelMeasure:
     """Emulate the image's C kernel on `cpu` over the Q12 samples `xq`; counts are the max per tick."""
+    from integer_step import ReferenceStep, Stream
+
     from .arm_emulator import CortexMEmulator
     from .c_codegen import generate
     from .cross_build import build_target
-    from .integer_kernel import IntegerKernel
 
     with tempfile.TemporaryDirectory(prefix="fwsim_budget_") as tmp:
         wd = Path(work_dir or tmp)
         gen = generate(image, wd / "src")
         build = build_target(gen.sources, gen.out_dir, wd / "build", cpu)
         emu = CortexMEmulator(build.binary, cpu)
-        ref = IntegerKernel(image) if check_reference else None
+        ref = Stream(ReferenceStep(image)) if check_reference else None
         best = None
         exact = True
         for i, x in enumerate(np.concatenate([warmup if warmup is not None else np.zeros(0, np.int32), xq])):
@@ -148,9 +149,8 @@ def _tick_cycles(profile: MCUProfile, kernel_cycles: dict, n_out: int) -> dict:
 def rows_for_image(image, measures: dict[str, KernelMeasure] | None, tick_rate_hz: float = 100.0) -> list[BudgetRow]:
     """One BudgetRow per profile for this image; `measures` maps build cpu -> KernelMeasure (None: model)."""
     from encoder_export.quantize import image_encoder_config
+    from integer_step.image_layout import flash_weight_bytes, ram_state_bytes
     from tacmamba.model_cost import step_cost
-
-    from .integer_kernel import flash_weight_bytes, ram_state_bytes
 
     cfg = image_encoder_config(image)
     macs = step_cost(cfg).macs

@@ -1,10 +1,12 @@
 """Generate the C99 firmware sources of one image: sizes, weights and tables as `static const` data.
 
 Output (in `out_dir`): `fw_kernel.h` (the entry points the runtime and harness use), `fw_model_data.h`
-(#defines for the sizes, every integer section of the image as a const array, the per-layer pointer
-table) and a copy of `tacmamba_step.c`, the step itself (spec section 5, sizes taken from the
-generated defines so loops have constant trip counts). Only integer sections are emitted: the float
-`*.scale` sections stay on the host, so no float can reach the tick path.
+(#defines for the sizes and for the numbered tick steps of integer_step.tick_steps (`TM_STEP_*`, with the
+`TM_STEP_MARK(step)` hook the step source calls at the start of each step: empty unless a build defines
+it), every integer section of the image as a const array, the per-layer pointer table) and a copy of
+`tacmamba_step.c`, the step itself (spec section 5, sizes taken from the generated defines so loops have
+constant trip counts). Only integer sections are emitted: the float `*.scale` sections stay on the host, so
+no float can reach the tick path. The image is validated first (integer_step.image_layout.validate_image).
 
 Accumulator widths are chosen from the sizes: an int8 x int16 dot product over n terms is bounded by
 n * 127 * 32768, which fits int32 for n <= 515; then the requantisation is one 32 x 32 -> 64 multiply.
@@ -19,10 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from encoder_export.firmware_image import FirmwareImage
+from integer_step.image_format import FirmwareImage
+from integer_step.image_layout import flash_weight_bytes, ram_state_bytes, validate_image, weight_sections
+from integer_step.tick_steps import TickStep
+from tacbase.atomic_output import atomic_write_text
 
 from .errors import FirmwareSimError
-from .integer_kernel import SUPPORTED_SPEC, flash_weight_bytes, ram_state_bytes, weight_sections
 
 RUNTIME_DIR = Path(__file__).resolve().parent / "c_runtime"
 STEP_SOURCE = RUNTIME_DIR / "tacmamba_step.c"
@@ -73,6 +77,7 @@ class GeneratedSources:
 
 
 def c_ident(section: str) -> str:
+    """C name of an image section: "L0.in_proj.w" -> "TM_L0_IN_PROJ_W"."""
     return "TM_" + section.replace(".", "_").upper()
 
 
@@ -99,26 +104,21 @@ def _array(name: str, arr: np.ndarray) -> str:
 
 
 def generate(image: FirmwareImage, out_dir: Path) -> GeneratedSources:
-    """Write fw_kernel.h, fw_model_data.h and tacmamba_step.c for `image` into `out_dir`."""
+    """Write fw_kernel.h, fw_model_data.h and tacmamba_step.c for `image` into `out_dir` (created)."""
+    validate_image(image, "firmware image")
     c = image.config
-    if c.get("spec_version") != SUPPORTED_SPEC:
-        raise FirmwareSimError(f"image spec_version {c.get('spec_version')} is not {SUPPORTED_SPEC}")
     D, E, N, K, R, C, L = (c[k] for k in ("d_model", "d_inner", "d_state", "d_conv", "dt_rank", "n_channels",
                                           "n_layers"))
     secs = weight_sections(image)
     needed = ["revin.params", "embed.w", "embed.b", "embed.m", "embed.s", "norm_f.g", "norm_f.eps",
               "lut.sigmoid", "lut.exp2", "lut.log1px"]
     needed += [f"L{li}.{suffix}" for li in range(L) for _, suffix in LAYER_FIELDS]
-    missing = [n for n in needed if n not in secs]
-    if missing:
-        raise FirmwareSimError(f"firmware image lacks sections {missing[:6]}{' ...' if len(missing) > 6 else ''}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    per_element = np.asarray(secs["L0.ssm.bm"]).ndim == 2
     # Per-element y terms mulshift(h C, M, s) with |h C| <= 2^30: if every |term| bound 2^30 M / 2^s stays
     # below 2^29, the rounding shift may be done in 32 bits (mulshift_small) with the same result.
-    y_term_32 = per_element and all(
+    y_term_32 = all(
         float(np.max(np.asarray(secs[f"L{li}.y.m"], np.float64) * 2.0 ** (30 - np.asarray(secs[f"L{li}.y.s"],
                                                                                        np.float64)))) < 2.0 ** 29
         for li in range(L))
@@ -146,7 +146,7 @@ def generate(image: FirmwareImage, out_dir: Path) -> GeneratedSources:
         f"#define TM_D {D}", f"#define TM_E {E}", f"#define TM_N {N}", f"#define TM_K {K}",
         f"#define TM_KM1 {max(K - 1, 1)}", f"#define TM_R {R}", f"#define TM_C {C}", f"#define TM_L {L}",
         f"#define TM_REVIN_MODE {int(c['revin_mode'])}", f"#define TM_STATE_BITS {int(c['state_bits'])}",
-        f"#define TM_SSM_PER_ELEMENT {int(per_element)}", f"#define TM_Y_TERM_32 {int(y_term_32)}",
+        f"#define TM_Y_TERM_32 {int(y_term_32)}",
         f"#define TM_BS_1_31 {int(bs_1_31)}", f"#define TM_YS_33_62 {int(ys_33_62)}",
         f"#define TM_SIG_P_32 {int(sig_p_32)}",
         f"typedef {'int32_t' if acc_d_32 else 'int64_t'} tm_acc_d;   /* dot products over d_model terms */",
@@ -154,6 +154,11 @@ def generate(image: FirmwareImage, out_dir: Path) -> GeneratedSources:
         f"#define TM_ACC_D_32 {int(acc_d_32)}", f"#define TM_ACC_E_32 {int(acc_e_32)}",
         f"#define TM_MULSHIFT_ACC_D {'mulshift32' if acc_d_32 else 'mulshift'}",
         f"#define TM_MULSHIFT_ACC_E {'mulshift32' if acc_e_32 else 'mulshift'}", "",
+        "/* numbered tick steps (integer_step.tick_steps.TickStep) */",
+        *[f"#define TM_STEP_{s.name} {int(s)}   /* spec {s.spec} */" for s in TickStep],
+        "#ifndef TM_STEP_MARK",
+        "#define TM_STEP_MARK(step) ((void)0)   /* a profiling build may define it to record step boundaries */",
+        "#endif", "",
         LAYER_STRUCT,
     ]
     for name in needed:
@@ -189,6 +194,4 @@ def generate(image: FirmwareImage, out_dir: Path) -> GeneratedSources:
 
 
 def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="ascii")
-    tmp.replace(path)
+    atomic_write_text(path, text)

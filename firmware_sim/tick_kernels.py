@@ -1,6 +1,6 @@
 """The three runnable forms of the integer step behind one interface (firmware_loop.TickKernel).
 
-* ReferenceTickKernel: the numpy specification (integer_kernel); cycles from the MAC cycle model.
+* ReferenceTickKernel: the numpy specification (integer_step.ReferenceStep); cycles from the MAC cycle model.
 * HostCTickKernel: the generated C compiled with the host gcc, called through ctypes (fast, always there).
 * EmulatedTickKernel: the generated C cross-compiled for the profile's core and run on the emulated
   MCU (unicorn); per-tick instruction mix from the emulator. Optionally checks every tick against the
@@ -15,14 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from encoder_export.firmware_image import FirmwareImage
+from integer_step import ReferenceStep, Stream, act_scale
+from integer_step.image_format import FirmwareImage
+from integer_step.image_layout import flash_weight_bytes, ram_state_bytes
 
 from .arm_emulator import CortexMEmulator
 from .c_codegen import GeneratedSources, generate
 from .cross_build import build_host_library, build_target
 from .errors import FirmwareSimError
 from .firmware_loop import KernelTick
-from .integer_kernel import IntegerKernel, flash_weight_bytes, ram_state_bytes
 from .mcu_profiles import MCUProfile
 
 
@@ -34,8 +35,6 @@ def wire_requant(image: FirmwareImage) -> tuple[int, int, int]:
     and f = floor(-log2(feat_scale)) (capped to tacwire's 0..15), so |raw_wire| <= |feat_q| always fits.
     Integer multiplier + shift as everywhere in the kernel; M has 31 bits."""
     import math
-
-    from encoder_export.quantize import act_scale
 
     scale = act_scale(image, "feat")
     f = int(min(max(math.floor(-math.log2(scale)), 0), 15))
@@ -49,24 +48,28 @@ def wire_requant(image: FirmwareImage) -> tuple[int, int, int]:
 
 
 def to_wire(out_q: np.ndarray, requant: tuple[int, int, int]) -> np.ndarray:
+    """int16 feature (any shape) -> int16 on tacwire's grid with the (f, M, s) of wire_requant."""
     _, m, s = requant
     v = np.asarray(out_q, np.int64) * m
     return np.clip((v + (1 << (s - 1))) >> s, -32768, 32767).astype(np.int16)
 
 
 class ReferenceTickKernel:
+    """The numpy reference step on one stream; cycles per tick from the profile's MAC cycle model."""
+
     def __init__(self, image: FirmwareImage, profile: MCUProfile | None = None):
-        from encoder_export.quantize import image_encoder_config
+        from integer_step import image_meta
+        from tacmamba.config import EncoderConfig
         from tacmamba.model_cost import step_cost
 
-        self.kernel = IntegerKernel(image)
+        self.kernel = Stream(ReferenceStep(image))
         self.name = "numpy integer reference"
         self.n_out = self.kernel.n_out
         self.requant = wire_requant(image)
         self.frac_bits = self.requant[0]
         self.flash_weight_bytes = flash_weight_bytes(image)
         self.ram_state_bytes = ram_state_bytes(image)
-        self.macs = step_cost(image_encoder_config(image)).macs
+        self.macs = step_cost(EncoderConfig.from_dict(image_meta(image)["encoder_config"])).macs
         self.profile = profile
 
     def reset(self) -> None:
@@ -142,7 +145,7 @@ class EmulatedTickKernel:
         self.frac_bits = self.requant[0]
         self.flash_weight_bytes = gen.flash_weight_bytes
         self.ram_state_bytes = gen.ram_state_bytes
-        self.reference = IntegerKernel(image) if check_reference else None
+        self.reference = Stream(ReferenceStep(image)) if check_reference else None
         self.mismatched_ticks = 0
         self.ticks_run = 0
         self.max_instructions = 0

@@ -1,10 +1,12 @@
-/* TacMamba integer step, plain C99: encoder_export/QUANTIZATION.md (spec_version 1) section 5.
+/* TacMamba integer step, plain C99: integer_step/QUANTIZATION.md (spec_version 1) section 5.
  *
  * One tick: streaming RevIN (5.1) -> embedding (5.2) -> n_layers x Mamba block (5.3, Eq. 2 of the
  * paper: h_t = exp(Delta_t A) h_{t-1} + Delta_t B_t x_t) -> final RMSNorm (5.4). The sizes, weights,
  * multipliers and tables come from fw_model_data.h, which firmware_sim.c_codegen generates from the
  * firmware image. Integer arithmetic only: no float, no libm, no malloc; all buffers are static.
- * The numpy specification is firmware_sim/integer_kernel.py; tests require bit-exact agreement.
+ * The numpy specification is integer_step/reference.py; tests require bit-exact agreement.
+ * TM_STEP_MARK(TM_STEP_x) opens each numbered tick step (integer_step/tick_steps.py): the same numbers as
+ * the numpy kernels and the ONNX graphs; the marker compiles to nothing unless a build defines it.
  *
  * C99 notes. Signed overflow is undefined: every product below is kept inside the bounds the spec
  * states (int64 where the bound exceeds 2^31). Left-shifting a negative value is undefined, so SHL
@@ -357,8 +359,10 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
                                                              int16_t (*conv)[TM_KM1], tm_state_t (*ssm)[TM_N],
                                                              const int t_shift) {
     /* 1. pre-norm */
+    TM_STEP_MARK(TM_STEP_NORM);
     rmsnorm(h, P->norm_g, P->norm_eps, s_u);
     /* 2. in_proj -> x (first E rows), z (last E rows) */
+    TM_STEP_MARK(TM_STEP_IN_PROJ);
 #if TM_HAVE_SIMD && TM_ACC_D_32
     permute_pairs(s_u, s_perm, TM_D);
 #endif
@@ -375,6 +379,7 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         s_xz[o] = sat16(TM_MULSHIFT_ACC_D(acc, P->in_m[o], P->in_s[o]));
     }
     /* 3. causal depthwise conv over [state, x], 4. SiLU */
+    TM_STEP_MARK(TM_STEP_CONV);
     for (int e = 0; e < TM_E; e++) {
         const int8_t *wr = P->conv_w + e * TM_K;
         i64 acc = P->conv_b[e];
@@ -387,6 +392,7 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         s_xs[e] = silu(sat16(mulshift(acc, P->conv_m[e], P->conv_s[e])), P->silu_x_p, P->silu_x_o);
     }
     /* 5. x_proj -> (dr, B, C) */
+    TM_STEP_MARK(TM_STEP_X_PROJ_DELTA);
 #if TM_HAVE_SIMD && TM_ACC_E_32
     permute_pairs(s_xs, s_perm, TM_E);
 #endif
@@ -396,6 +402,8 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         s_dbc[j] = sat16(TM_MULSHIFT_ACC_E(acc, P->xp_m[j], P->xp_s[j]));
     }
     const int16_t *dr = s_dbc, *B = s_dbc + TM_R, *Cv = s_dbc + TM_R + TM_N;
+    /* Steps X_PROJ_DELTA (its dt_proj half), SCAN and GATE are fused per inner channel e, so their markers
+     * open once per e. */
     for (int e = 0; e < TM_E; e++) {
         /* 6. dt_proj + softplus -> Delta (Q26) */
         const int8_t *wr = P->dt_w + e * TM_R;
@@ -403,12 +411,12 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         for (int r = 0; r < TM_R; r++) acc += (i32)wr[r] * (i32)dr[r];
         const i32 delta = softplus_q26(sat16(mulshift(acc, P->dt_m[e], P->dt_s[e])), P->softplus);
         /* 7. selective SSM row e, Eq. (2): h = exp(Delta A) h + (Delta x) B */
+        TM_STEP_MARK(TM_STEP_SCAN);
         const i32 xs = s_xs[e];
         const i32 dx = sat16(mulshift((i64)delta * xs, P->dx_m[e], P->dx_s[e]));
         const int32_t *aq = P->A_q + e * TM_N;
         tm_state_t *hr = ssm[e];
         i64 yacc = 0;
-#if TM_SSM_PER_ELEMENT
         /* requantisation per element (e, n): state scale per element */
         const int32_t *bm = P->ssm_bm + e * TM_N, *bs = P->ssm_bs + e * TM_N;
         const int32_t *ym = P->y_m + e * TM_N, *ys = P->y_s + e * TM_N;
@@ -435,27 +443,14 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
 #endif
         }
         const i64 ysum = yacc;
-#else
-        /* requantisation per row e */
-#pragma GCC unroll 16
-        for (int n = 0; n < TM_N; n++) {
-            const i32 dA = exp2neg_q30(rshift_round(smull(delta, aq[n]), t_shift));
-#if TM_BS_1_31
-            const i64 in = mulshift_1_31(dx * (i32)B[n], P->ssm_bm[e], P->ssm_bs[e]);
-#else
-            const i64 in = mulshift32(dx * (i32)B[n], P->ssm_bm[e], P->ssm_bs[e]);
-#endif
-            const int16_t hn = state_store(dA, &hr[n], in);
-            yacc += (i32)hn * (i32)Cv[n];
-        }
-        const i64 ysum = mulshift(yacc, P->y_m[e], P->y_s[e]);
-#endif
         /* 8. y = C h + D x, 9. gate with SiLU(z) */
         const int16_t y = sat16(ysum + mulshift32(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
+        TM_STEP_MARK(TM_STEP_GATE);
         const int16_t g = silu(s_xz[TM_E + e], P->silu_z_p, P->silu_z_o);
         s_yg[e] = sat16(mulshift32((i32)y * (i32)g, P->gate[0], P->gate[1]));
     }
     /* 10. out_proj + residual */
+    TM_STEP_MARK(TM_STEP_OUT_PROJ);
 #if TM_HAVE_SIMD && TM_ACC_E_32
     permute_pairs(s_yg, s_perm, TM_E);
 #endif
@@ -480,11 +475,13 @@ void fw_init(void) {
 /* One tick on fw_in[c] (force of channel c, int32 Q12 newtons) -> fw_out (int16 feature). */
 int32_t fw_tick(void) {
     for (int c = 0; c < TM_C; c++) {
+        TM_STEP_MARK(TM_STEP_REVIN);
         const i64 zr = revin_step(revin_state[c], fw_in[c]);
         for (int i = 0; i < TM_D; i++)
             s_h[i] = sat16(mulshift(zr * TM_EMBED_W[c * TM_D + i] + TM_EMBED_B[c * TM_D + i],
                                     TM_EMBED_M[c * TM_D + i], TM_EMBED_S[c * TM_D + i]));
         TM_RUN_LAYERS(s_h, conv_state[c], ssm_state[c]);
+        TM_STEP_MARK(TM_STEP_NORM);
         rmsnorm(s_h, TM_NORM_F_G, TM_NORM_F_EPS, fw_out + c * TM_D);
     }
     return 0;

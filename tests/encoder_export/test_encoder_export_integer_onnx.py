@@ -12,11 +12,11 @@ import pytest
 import torch
 
 from encoder_export.calibration import calibration_ranges, tactile_streams
-from encoder_export.firmware_image import FirmwareImage
-from encoder_export.integer_kernel import IntegerStep
 from encoder_export.onnx_integer import build_integer_model
 from encoder_export.parity import integer_step_fn, onnx_vs_kernel_lsb, ort_session
 from encoder_export.quantize import quantize_encoder
+from integer_step import IntegerStep
+from integer_step.image_format import FirmwareImage
 from tacmamba import EncoderConfig, TacMambaEncoder
 
 TICKS = 300

@@ -9,12 +9,12 @@ import torch
 
 from encoder_export.calibration import calibration_ranges, tactile_streams, trace_float
 from encoder_export.errors import ProfileError
-from encoder_export.firmware_image import decode_image, encode_image
 from encoder_export.firmware_profile import FirmwareProfile, check_config
-from encoder_export.integer_kernel import IntegerStep, quantize_input
 from encoder_export.onnx_qdq import build_qdq_model
 from encoder_export.parity import ort_rollout, ort_session, quantized_metrics, torch_rollout
 from encoder_export.quantize import quantize_encoder
+from integer_step import IntegerStep, quantize_input
+from integer_step.image_format import decode_image, encode_image
 from tacmamba import EncoderConfig, TacMambaEncoder
 
 TINY = EncoderConfig(d_model=8, n_layers=2, d_state=4, expand=2)

@@ -1,5 +1,8 @@
 """Lookup tables with linear interpolation (QUANTIZATION.md section 3): sigmoid, 2^-f, log1p(y)/y.
 
+Evaluators take and return int64 arrays of any shape (elementwise); fixed-point formats are named in each
+docstring (Q15 = value * 2^15).
+
 The tables are built here once with float64 libm and stored in the firmware image, so the firmware
 never evaluates a transcendental function. The evaluators are the integer reference semantics.
 """
@@ -10,22 +13,25 @@ import math
 
 import numpy as np
 
-from .fixed_point import I64, mulshift, rshift_round
+from .fixed_point import I64, mulshift, rshift_round, sat16
 
 SIGMOID_STEPS_PER_UNIT = 16
 SIGMOID_HALF = 256          # table covers v in [-16, 16]
 
 
 def sigmoid_table() -> np.ndarray:
+    """uint16 (513,): S[i] = round(sigmoid((i - 256) / 16) 2^15)."""
     v = (np.arange(2 * SIGMOID_HALF + 1) - SIGMOID_HALF) / SIGMOID_STEPS_PER_UNIT
     return np.round(1.0 / (1.0 + np.exp(-v)) * 32768.0).astype(np.uint16)
 
 
 def exp2_table() -> np.ndarray:
+    """int32 (257,): X[j] = round(2^(-j/256) 2^30)."""
     return np.round(2.0 ** (-np.arange(257) / 256.0) * 2.0 ** 30).astype(np.int32)
 
 
 def log1px_table() -> np.ndarray:
+    """int32 (257,): L[j] = round(log1p(y)/y 2^30), y = j / 256, L[0] = 2^30."""
     y = np.arange(257) / 256.0
     out = np.ones(257)
     out[1:] = np.log1p(y[1:]) / y[1:]
@@ -53,7 +59,6 @@ def sigmoid_q15(v, mp, sp, table: np.ndarray):
 
 def silu_int(v, p, o, table: np.ndarray):
     """silu of int16 v with index mapping p = (Mp, sp) and output requant o = (Mo, so) -> int16 values."""
-    from .fixed_point import sat16
     sig = sigmoid_q15(v, int(p[0]), int(p[1]), table)
     return sat16(mulshift(np.asarray(v, I64) * sig, int(o[0]), int(o[1])))
 

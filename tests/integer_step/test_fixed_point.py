@@ -7,9 +7,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from encoder_export.errors import QuantizationError
-from encoder_export.fixed_point import div_round, div_round_shl, isqrt, mulshift, quantize_multiplier, rshift_round
-from encoder_export.lut import LN2, exp2_table, exp2neg_q30, log1px_table, sigmoid_q15, sigmoid_table, softplus_q26
+from integer_step.errors import QuantizationError
+from integer_step.fixed_point import div_round, div_round_shl, isqrt, mulshift, quantize_multiplier, rshift_round
+from integer_step.lut import LN2, exp2_table, exp2neg_q30, log1px_table, sigmoid_q15, sigmoid_table, softplus_q26
 
 
 @settings(max_examples=300, deadline=None)

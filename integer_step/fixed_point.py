@@ -1,8 +1,10 @@
-"""Integer primitives of QUANTIZATION.md section 1, vectorised over numpy int64 arrays.
+"""Integer primitives of QUANTIZATION.md section 1, vectorised over numpy int64 arrays (any shape in, same
+shape out; scalars work too).
 
 These are the reference semantics: the C kernel implements the same definitions. int64 numpy
 arithmetic wraps silently on overflow, so callers stay inside the bounds the spec states; the
-quantizer checks the data-dependent ones.
+quantizer checks the data-dependent ones. `isqrt` takes a float estimate and corrects it exactly;
+`isqrt_digits` is the bitwise method of the C kernel (no float), used by the one-stream reference.
 """
 
 from __future__ import annotations
@@ -62,12 +64,31 @@ def isqrt(n):
     return r
 
 
+def isqrt_digits(n):
+    """floor(sqrt(n)) for 0 <= n < 2^62 by the digit-by-digit method of the C kernel (31 compare/subtract
+    steps, no float). Raises ValueError outside the range: a caller bug, the spec bounds every argument."""
+    n = np.array(n, dtype=I64, copy=True)
+    if (n < 0).any() or (n >= (1 << 62)).any():
+        raise ValueError("isqrt argument outside [0, 2^62)")
+    res = np.zeros_like(n)
+    bit = I64(1 << 60)
+    for _ in range(31):
+        t = res + bit
+        ge = n >= t
+        n = np.where(ge, n - t, n)
+        res = np.where(ge, np.right_shift(res, 1) + bit, np.right_shift(res, 1))
+        bit = np.right_shift(bit, 2)
+    return res
+
+
 def sat(v, bits: int):
+    """Clamp to [-2^(bits-1), 2^(bits-1) - 1] (int64 out)."""
     lo, hi = -(1 << (bits - 1)), (1 << (bits - 1)) - 1
     return np.clip(np.asarray(v, dtype=I64), lo, hi)
 
 
 def sat16(v):
+    """sat(v, 16)."""
     return sat(v, 16)
 
 

@@ -22,6 +22,12 @@ after reading the first 16 bytes. Readers must reject an unknown version rather 
 
 Why hand-written: the layout must be trivially parseable by C on an MCU (no protobuf/flatbuffers runtime),
 so it is a fixed header + table; `struct` and numpy do the packing.
+
+Two levels: `pack_container` / `unpack_container` handle the container alone (any names, any config
+words); `encode_image` / `decode_image` / `read_image` / `write_image` add `image_layout.validate_image`,
+the one check that the header's config and every section's dtype, shape and value ranges agree. Every
+reader of an image (the kernels, the C generator, `firmware_sim run`, `--verify-image`) goes through
+`decode_image`, so they accept and refuse the same files.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ import numpy as np
 from tacbase.atomic_output import atomic_write_bytes
 
 from .errors import ImageFormatError
+from .image_layout import validate_image
+from .limits import MAX_IMAGE_BYTES
 
 MAGIC = b"TACMFWIM"
 FORMAT_VERSION = 1
@@ -83,6 +91,7 @@ class FirmwareImage:
             raise ImageFormatError(f"firmware image has no section {name!r}; it has {sorted(self.sections)}") from None
 
     def scalar(self, name: str) -> int:
+        """The first element of a section as a Python int (for [1]-shaped sections such as `L0.A.shift`)."""
         return int(self[name].reshape(-1)[0])
 
 
@@ -90,28 +99,34 @@ def _align8(n: int) -> int:
     return (n + 7) // 8 * 8
 
 
-def encode_image(image: FirmwareImage) -> bytes:
-    """Serialise to bytes (layout in the module docstring). Validates names, dtypes and shapes."""
-    missing = [k for k in CONFIG_FIELDS if k not in image.config]
+def _le_dtype(arr: np.ndarray, name: str) -> np.dtype:
+    dt = np.dtype(arr.dtype.str.replace("=", "<").replace("|", "<").replace(">", "<"))
+    if dt not in CODE_OF_DTYPE:
+        raise ImageFormatError(f"section {name!r}: dtype {arr.dtype} is not one of the image's dtypes "
+                               f"{sorted(str(d) for d in CODE_OF_DTYPE)}")
+    return dt
+
+
+def pack_container(config: dict, sections: dict) -> bytes:
+    """Serialise config words and named arrays (layout in the module docstring) without checking that they
+    form a valid TacMamba image; `encode_image` is the checked writer."""
+    missing = [k for k in CONFIG_FIELDS if k not in config]
     if missing:
         raise ImageFormatError(f"firmware image config lacks {missing}")
     for k in CONFIG_FIELDS:
-        v = image.config[k]
+        v = config[k]
         if not (isinstance(v, (int, np.integer)) and 0 <= int(v) < 2**32):
             raise ImageFormatError(f"firmware image config {k}={v!r} must be an integer in [0, 2^32)")
-    names = list(image.sections)
+    names = list(sections)
     table_off = HEADER_BYTES
     data_off = _align8(table_off + ENTRY_BYTES * len(names))
     entries, blobs = [], []
     off = data_off
     for name in names:
-        arr = np.ascontiguousarray(image.sections[name])
+        arr = np.ascontiguousarray(sections[name])
         if not _NAME_RE.match(name):
             raise ImageFormatError(f"section name {name!r} must be 1-23 characters of [A-Za-z0-9_.]")
-        dt = arr.dtype.newbyteorder("<") if arr.dtype.byteorder not in ("<", "|", "=") else arr.dtype
-        dt = np.dtype(dt.str.replace("=", "<").replace("|", "<"))
-        if dt not in CODE_OF_DTYPE:
-            raise ImageFormatError(f"section {name!r}: dtype {arr.dtype} is not one of the image's dtypes")
+        dt = _le_dtype(arr, name)
         if arr.ndim > 3:
             raise ImageFormatError(f"section {name!r}: {arr.ndim} dims, the image holds at most 3")
         dims = list(arr.shape) + [1] * (3 - arr.ndim) if arr.ndim else [1, 1, 1]
@@ -124,7 +139,7 @@ def encode_image(image: FirmwareImage) -> bytes:
     buf = bytearray(total)
     struct.pack_into("<8sIIIIII", buf, 0, MAGIC, FORMAT_VERSION, 0, total, len(names), table_off,
                      len(CONFIG_FIELDS))
-    struct.pack_into(f"<{len(CONFIG_FIELDS)}I", buf, HEADER_FIXED, *[int(image.config[k]) for k in CONFIG_FIELDS])
+    struct.pack_into(f"<{len(CONFIG_FIELDS)}I", buf, HEADER_FIXED, *[int(config[k]) for k in CONFIG_FIELDS])
     for i, e in enumerate(entries):
         buf[table_off + i * ENTRY_BYTES: table_off + (i + 1) * ENTRY_BYTES] = e
     for o, raw in blobs:
@@ -133,10 +148,12 @@ def encode_image(image: FirmwareImage) -> bytes:
     return bytes(buf)
 
 
-def decode_image(blob: bytes, source: str = "<bytes>") -> FirmwareImage:
-    """Parse and verify (magic, version, size, CRC, table bounds). Raises ImageFormatError naming `source`."""
-    if len(blob) < HEADER_FIXED:
-        raise ImageFormatError(f"{source}: {len(blob)} bytes is too short for a firmware image header")
+def unpack_container(blob: bytes, source: str = "<bytes>") -> FirmwareImage:
+    """Parse the container (magic, version, size, CRC, table and section bounds) without the layout check.
+    The arrays are read-only views into `blob`. Raises ImageFormatError naming `source`."""
+    if len(blob) < HEADER_BYTES:
+        raise ImageFormatError(f"{source}: {len(blob)} bytes is too short for a firmware image header "
+                               f"({HEADER_BYTES} bytes)")
     magic, version, crc, total, n_sec, table_off, n_cfg = struct.unpack_from("<8sIIIIII", blob, 0)
     if magic != MAGIC:
         raise ImageFormatError(f"{source}: not a TacMamba firmware image (magic {magic!r}, expected {MAGIC!r})")
@@ -144,103 +161,83 @@ def decode_image(blob: bytes, source: str = "<bytes>") -> FirmwareImage:
         raise ImageFormatError(f"{source}: firmware image format version {version}; this reader supports "
                                f"version {FORMAT_VERSION} only")
     if total != len(blob):
-        raise ImageFormatError(f"{source}: header says {total} bytes but the file has {len(blob)} (truncated?)")
+        raise ImageFormatError(f"{source}: header total_bytes = {total} but the file has {len(blob)} bytes "
+                               "(truncated or extended)")
     actual = zlib.crc32(blob[16:])
     if actual != crc:
         raise ImageFormatError(f"{source}: CRC-32 mismatch (header 0x{crc:08x}, computed 0x{actual:08x}): "
                                "the image is corrupted")
     if n_cfg != len(CONFIG_FIELDS):
-        raise ImageFormatError(f"{source}: {n_cfg} config words, version {FORMAT_VERSION} has {len(CONFIG_FIELDS)}")
-    cfg_words = struct.unpack_from(f"<{n_cfg}I", blob, HEADER_FIXED)
-    config = dict(zip(CONFIG_FIELDS, cfg_words))
-    if table_off + n_sec * ENTRY_BYTES > total:
-        raise ImageFormatError(f"{source}: section table ({n_sec} entries at {table_off}) runs past the end")
+        raise ImageFormatError(f"{source}: header n_config = {n_cfg}, format version {FORMAT_VERSION} has "
+                               f"{len(CONFIG_FIELDS)}")
+    if table_off != HEADER_BYTES:
+        raise ImageFormatError(f"{source}: header section table offset = {table_off}, expected {HEADER_BYTES}")
+    data_start = table_off + n_sec * ENTRY_BYTES
+    if data_start > total:
+        raise ImageFormatError(f"{source}: header n_sections = {n_sec}: the table ({n_sec} x {ENTRY_BYTES} bytes "
+                               f"at {table_off}) runs past the end of the {total}-byte file")
+    config = dict(zip(CONFIG_FIELDS, struct.unpack_from(f"<{n_cfg}I", blob, HEADER_FIXED)))
     sections = {}
     for i in range(n_sec):
         raw_name, code, ndim, _, off, nbytes, d0, d1, d2 = struct.unpack_from("<24sBBHII3I", blob,
                                                                           table_off + i * ENTRY_BYTES)
         name = raw_name.rstrip(b"\0").decode("ascii", errors="replace")
+        if not _NAME_RE.match(name):
+            raise ImageFormatError(f"{source}: section {i} has the invalid name {name!r} (expected 1-23 "
+                                   "characters of [A-Za-z0-9_.])")
         if code not in DTYPE_CODES:
-            raise ImageFormatError(f"{source}: section {name!r} has unknown dtype code {code}")
+            raise ImageFormatError(f"{source}: section {name!r} has dtype code {code}, expected one of "
+                                   f"{sorted(DTYPE_CODES)}")
         dt = DTYPE_CODES[code]
-        if ndim > 3 or off % 8 or off + nbytes > total or nbytes != d0 * d1 * d2 * dt.itemsize:
-            raise ImageFormatError(f"{source}: section {name!r} has inconsistent offset/size "
-                                   f"(offset {off}, {nbytes} bytes, dims {(d0, d1, d2)}, {dt})")
+        dims = (d0, d1, d2)
+        if ndim > 3 or any(d != 1 for d in dims[ndim:]) or 0 in dims:
+            raise ImageFormatError(f"{source}: section {name!r} has ndim {ndim} with dims {dims} (expected "
+                                   "ndim <= 3, nonzero dims and unused dims = 1)")
+        if off % 8 or off < data_start or off + nbytes > total or nbytes != d0 * d1 * d2 * dt.itemsize:
+            raise ImageFormatError(f"{source}: section {name!r} has inconsistent offset/size (offset {off}, "
+                                   f"{nbytes} bytes, dims {dims}, {dt}; data area [{data_start}, {total}))")
         if name in sections:
             raise ImageFormatError(f"{source}: duplicate section {name!r}")
         arr = np.frombuffer(blob, dtype=dt, count=d0 * d1 * d2, offset=off)
-        sections[name] = arr.reshape((d0, d1, d2)[:ndim])
+        sections[name] = arr.reshape(dims[:ndim])
     return FirmwareImage(config=config, sections=sections)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    atomic_write_bytes(path, data)
+def encode_image(image: FirmwareImage, source: str = "<image>") -> bytes:
+    """Validate (image_layout.validate_image) and serialise; an inconsistent image is never written."""
+    validate_image(image, source)
+    return pack_container(image.config, image.sections)
+
+
+def decode_image(blob: bytes, source: str = "<bytes>") -> FirmwareImage:
+    """Parse and validate: container checks, then the header/section consistency of image_layout."""
+    image = unpack_container(blob, source)
+    validate_image(image, source)
+    return image
 
 
 def write_image(path, image: FirmwareImage) -> bytes:
-    """Encode and write atomically (temp file + rename); returns the bytes written."""
-    blob = encode_image(image)
-    _atomic_write(Path(path), blob)
+    """Validate, encode and write atomically (temp file + rename); returns the bytes written."""
+    blob = encode_image(image, str(path))
+    atomic_write_bytes(Path(path), blob)
     return blob
 
 
 def read_image(path) -> FirmwareImage:
+    """Read and validate a firmware image file. The size is checked against limits.MAX_IMAGE_BYTES before the
+    file is read. Raises ImageFormatError (unreadable, too large, or invalid)."""
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_IMAGE_BYTES:
+            raise ImageFormatError(f"{path}: {size} bytes is above the firmware image limit of {MAX_IMAGE_BYTES} "
+                                   "bytes (integer_step.limits.MAX_IMAGE_BYTES)")
         blob = path.read_bytes()
     except OSError as exc:
-        raise ImageFormatError(f"cannot read firmware image {path}: {exc.strerror}") from exc
+        raise ImageFormatError(f"cannot read firmware image {path}: {exc.strerror or exc}") from exc
     return decode_image(blob, source=str(path))
 
 
 def image_crc32(blob: bytes) -> int:
+    """The CRC-32 word of an encoded image's header (bytes 12-15)."""
     return struct.unpack_from("<I", blob, 12)[0]
-
-
-def _c_ident(name: str) -> str:
-    return "TMW_" + name.replace(".", "_")
-
-
-def c_header(image: FirmwareImage, blob: bytes | None = None, guard: str = "TACMAMBA_WEIGHTS_H") -> str:
-    """The image as a C99 header: #defines for the config, one `static const` array per section.
-
-    Every array is emitted flat (C order) as TMW_<name with . -> _>, with its shape in a comment. float32
-    sections (scales for the host) are emitted too; the integer kernel must not use them in the tick path.
-    """
-    blob = encode_image(image) if blob is None else blob
-    lines = [
-        "/* Generated by encoder_export from the TacMamba firmware image; do not edit.",
-        f" * Image format version {FORMAT_VERSION}, {len(blob)} bytes, CRC-32 0x{image_crc32(blob):08x}.",
-        " * Arithmetic: encoder_export/QUANTIZATION.md (spec_version "
-        f"{image.config.get('spec_version')}). */",
-        f"#ifndef {guard}", f"#define {guard}", "", "#include <stdint.h>", "",
-        f"#define TMW_FORMAT_VERSION {FORMAT_VERSION}u",
-        f"#define TMW_IMAGE_CRC32 0x{image_crc32(blob):08x}u",
-    ]
-    for k in CONFIG_FIELDS:
-        lines.append(f"#define TMW_{k.upper()} {int(image.config[k])}")
-    lines.append("")
-    for name, arr in image.sections.items():
-        a = np.asarray(arr)
-        code = CODE_OF_DTYPE[np.dtype(a.dtype.str.replace("=", "<").replace("|", "<"))]
-        ctype = C_TYPES[code]
-        flat = a.reshape(-1)
-        if code == 8:
-            vals = [repr(float(v)) + "f" for v in flat]
-        elif code == 7:
-            vals = [f"INT64_C({int(v)})" for v in flat]
-        elif code == 5:
-            vals = [("(-2147483647 - 1)" if int(v) == -2**31 else str(int(v))) for v in flat]
-        else:
-            vals = [str(int(v)) for v in flat]
-        body = ",\n".join("    " + ", ".join(vals[i:i + 12]) for i in range(0, len(vals), 12))
-        lines.append(f"/* {name}: {ctype}, shape {list(a.shape)} */")
-        lines.append(f"static const {ctype} {_c_ident(name)}[{max(flat.size, 1)}] = {{\n{body}\n}};")
-    lines += ["", f"#endif /* {guard} */", ""]
-    return "\n".join(lines)
-
-
-def write_c_header(path, image: FirmwareImage, blob: bytes | None = None) -> str:
-    text = c_header(image, blob)
-    _atomic_write(Path(path), text.encode("ascii"))
-    return text
