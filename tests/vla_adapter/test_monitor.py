@@ -30,11 +30,12 @@ from tacmamba.checkpoint import save_checkpoint
 from tacmamba.readout import Readout
 from tactile_data.recordings import from_arrays, load_recording, save_recording
 from tactile_data.task_generators import GeneratorConfig, generate_batch
-from tacwire import StateFrame, encode_frame
+from tacwire import COUNTER_NAMES, CountersFrame, RawSampleFrame, StateFrame, Stream, encode_frame
+from tacwire.pty_device import PtyDevice
 from vla_adapter.monitor.cli_command import add_parser, build_monitor
 from vla_adapter.monitor.errors import MonitorError
 from vla_adapter.monitor.host_encoder import HostEncoder
-from vla_adapter.monitor.monitor_state import STATES, MonitorConfig, MonitorState
+from vla_adapter.monitor.monitor_state import SAMPLES, STATES, MonitorConfig, MonitorState
 from vla_adapter.monitor.server import MonitorServer
 from vla_adapter.monitor.stream_source import CaptureReplay, RecordingReplay, SerialSource, StandinSource
 
@@ -212,6 +213,31 @@ def test_no_device_is_a_visible_state(tmp_path, tiny_encoder):
         assert s["link_state"] == "no device" and "ttyACM-missing" in s["last_error"] and s["frames"] == 0
     finally:
         source.stop()
+
+
+def test_serial_port_carrying_raw_samples_and_device_counters(tiny_encoder):
+    """A device on a pty streaming raw samples in newtons (the host runs the encoder) and its counters frame."""
+    device = PtyDevice()
+    source = SerialSource(device.port)
+    state = MonitorState(MonitorConfig(), STATES, HostEncoder(tiny_encoder, None, "tiny"), source.description)
+    source.attach(state)
+    source.start()
+    try:
+        assert source.link.wait_connected(5.0)
+        force = np.linspace(0.0, 1.0, 30, dtype=np.float32)
+        for k in range(30):
+            device.write_frame(RawSampleFrame(k, 10_000 * k, force[k: k + 1], 10_000))
+        device.write_frame(RawSampleFrame(30, 300_000, np.zeros(1, np.int32), 10_000))   # ADC counts: unused
+        counters = {**dict.fromkeys(COUNTER_NAMES, 0), "ticks": 31, "raw_frames_sent": 31, "overruns": 2}
+        device.write_frame(CountersFrame(0, 300_000, 0, Stream.RAW, counters))
+        _wait(lambda: (state.status()["device"] or {}).get("overruns") == 2, what="the counters frame")
+        s = state.status()
+        assert (s["rows"], s["seq"], s["stream"], s["drops"]) == (30, 29, SAMPLES, 0)
+        assert s["unused_frames"]["adc_count_frames"] == 1 and s["device"]["ticks"] == 31
+        np.testing.assert_allclose(np.ravel(state.delta(0)["force"]), force, atol=1e-5)
+    finally:
+        source.stop()
+        device.close()
 
 
 def test_cli_serves_the_contract_until_interrupted(recording):

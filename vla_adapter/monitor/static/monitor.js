@@ -53,6 +53,9 @@
     $("frames-per-s").textContent = fmt(s.frames_per_s, 0);
     $("staleness").textContent = s.staleness_s === null ? "-" : `${(s.staleness_s * 1000).toFixed(0)} ms`;
     $("device").textContent = s.device ? Object.entries(s.device).map(([k, v]) => `${k} ${v}`).join(", ") : "no device counters on this link";
+    const unused = Object.entries(s.unused_frames).filter(([, v]) => v > 0).map(([k, v]) => `${k.replace(/_/g, " ")} ${v}`);
+    if (s.ignored_frames) unused.push(`other frame types ${s.ignored_frames}`);
+    $("unused").textContent = unused.length ? unused.join(", ") : "none";
     $("last-error").textContent = s.last_error || "";
     const badge = $("link-state");
     badge.textContent = s.link_state;
