@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from websockets.exceptions import InvalidStatus
+from websockets.sync.client import connect as ws_connect
 
 from tacbase.cli_runner import run
 from tacmamba.checkpoint import save_checkpoint
@@ -196,6 +198,11 @@ def test_status_endpoint_and_http_errors(recording, tiny_encoder, capsys):
         err.value.close()
         with pytest.raises(MonitorError, match=f"--http-port {server.port}: .* in use"):
             MonitorServer(state, port=server.port).start()
+        ws_url = f"ws://127.0.0.1:{server.port}/ws"
+        with ws_connect(ws_url, origin=f"http://127.0.0.1:{server.port}") as ws:
+            assert json.loads(ws.recv(timeout=10))["status"]["seq"] == 19
+        with pytest.raises(InvalidStatus, match="403"):
+            ws_connect(ws_url, origin="http://elsewhere.example")
         assert run(_parser, ["monitor", "--replay", str(recording), "--http-port", str(server.port)]) == 3
         assert "in use" in capsys.readouterr().err
     finally:

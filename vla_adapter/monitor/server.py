@@ -17,6 +17,7 @@ import logging
 import threading
 from concurrent.futures import Future
 from pathlib import Path
+from urllib.parse import urlsplit
 
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.datastructures import Headers
@@ -109,6 +110,12 @@ class MonitorServer:
     def _http(self, connection: ServerConnection, request: Request) -> Response | None:
         path = request.path.split("?", 1)[0]
         if path == "/ws" and request.headers.get("Upgrade", "").lower() == "websocket":
+            # Only the monitor's own page may open the push channel (it can also make the server write a
+            # recording): a page from another site that the browser runs must not.
+            origin = request.headers.get("Origin")
+            if origin is not None and urlsplit(origin).netloc != request.headers.get("Host"):
+                return _response(http.HTTPStatus.FORBIDDEN, f"origin {origin} is not this monitor\n".encode(),
+                                 "text/plain; charset=utf-8")
             return None   # go on with the websocket handshake
         if path == "/api/status":
             body = json.dumps(self.state.status(), allow_nan=False).encode()

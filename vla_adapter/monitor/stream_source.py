@@ -41,7 +41,7 @@ class PacedWire:
 
     ``pause()`` / ``resume()`` hold the stream (the page then shows it stale); ``inject_corrupt_frame()`` flips one
     payload bit of the next frame after its CRC was computed, as line noise would (the decoder drops it: one CRC
-    error and one frame missing in the sequence).
+    error, and one frame missing in the sequence once the next frame arrives).
     """
 
     def __init__(self, make_frame: Callable[[int, int], StateFrame | RawSampleFrame], rate_hz: float = 100.0) -> None:
@@ -98,7 +98,7 @@ class PacedWire:
 
         body = bytearray(encode_body(frame) if isinstance(frame, StateFrame) else frame.to_body())
         if corrupt:
-            body[len(body) // 2] ^= 0x01   # a payload byte; the CRC at the end still describes the original
+            body[-5] ^= 0x01   # the last payload byte; the CRC-32 after it still describes the original
         return cobs.encode(bytes(body)) + DELIMITER
 
     def tick(self) -> None:
