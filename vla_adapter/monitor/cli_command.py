@@ -9,10 +9,6 @@ from pathlib import Path
 from tacbase.cli_runner import add_quiet, bounded_float, bounded_int
 
 from .errors import MonitorError
-from .host_encoder import HostEncoder
-from .monitor_state import SAMPLES, MonitorConfig, MonitorState
-from .server import MonitorServer
-from .stream_source import CaptureReplay, RecordingReplay, SerialSource, StandinSource
 
 CAPTURE_SUFFIX = ".tacwire"
 
@@ -50,8 +46,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
-def open_source(args, host: HostEncoder):
-    """The stream source the arguments name (not yet started)."""
+def open_source(args, host):
+    """The stream source the arguments name (not yet started); ``host`` is the HostEncoder (the stand-in device
+    runs its encoder)."""
+    from .stream_source import CaptureReplay, RecordingReplay, SerialSource, StandinSource
+
     if args.replay is not None:
         path = Path(args.replay)
         if path.is_dir() or path.suffix.lower() == CAPTURE_SUFFIX:
@@ -62,8 +61,13 @@ def open_source(args, host: HostEncoder):
     return StandinSource(host.encoder)
 
 
-def build_monitor(args) -> tuple[MonitorState, object, MonitorServer]:
-    """(state, source, server) wired together, nothing started."""
+def build_monitor(args):
+    """(MonitorState, source, MonitorServer) wired together, nothing started."""
+    # imported here: `python -m vla_adapter --help` and the other commands do not load torch or the web server
+    from .host_encoder import HostEncoder
+    from .monitor_state import SAMPLES, MonitorConfig, MonitorState
+    from .server import MonitorServer
+
     host = HostEncoder.from_checkpoint(args.checkpoint)
     source = open_source(args, host)
     if source.kind == SAMPLES and source.n_channels != host.n_channels:

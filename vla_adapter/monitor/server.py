@@ -19,13 +19,17 @@ from concurrent.futures import Future
 from pathlib import Path
 from urllib.parse import urlsplit
 
-from websockets.asyncio.server import ServerConnection, serve
-from websockets.datastructures import Headers
-from websockets.exceptions import ConnectionClosed
-from websockets.http11 import Request, Response
+from tacbase.errors import require_module
 
 from .errors import MonitorError
 from .monitor_state import MonitorState
+
+_WEBSOCKETS_HINT = "pip install 'websockets>=13'"   # the asyncio server API arrived in websockets 13
+_ws_server = require_module("websockets.asyncio.server", _WEBSOCKETS_HINT)
+Headers = require_module("websockets.datastructures", _WEBSOCKETS_HINT).Headers
+ConnectionClosed = require_module("websockets.exceptions", _WEBSOCKETS_HINT).ConnectionClosed
+_http11 = require_module("websockets.http11", _WEBSOCKETS_HINT)
+Request, Response = _http11.Request, _http11.Response
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 STATIC_FILES = {
@@ -90,7 +94,7 @@ class MonitorServer:
         self._loop = asyncio.get_running_loop()
         self._stopped = asyncio.Event()
         try:
-            server = await serve(self._client, self.host, self.port, process_request=self._http,
+            server = await _ws_server.serve(self._client, self.host, self.port, process_request=self._http,
                                  logger=log, max_size=MAX_COMMAND_BYTES, close_timeout=CLOSE_TIMEOUT_S)
         except OSError as err:
             if err.errno == errno.EADDRINUSE:
@@ -107,7 +111,7 @@ class MonitorServer:
             await self._stopped.wait()
 
     # -- HTTP ------------------------------------------------------------------------------------
-    def _http(self, connection: ServerConnection, request: Request) -> Response | None:
+    def _http(self, connection, request: Request) -> Response | None:
         path = request.path.split("?", 1)[0]
         if path == "/ws" and request.headers.get("Upgrade", "").lower() == "websocket":
             # Only the monitor's own page may open the push channel (it can also make the server write a
@@ -125,7 +129,7 @@ class MonitorServer:
         return _response(http.HTTPStatus.NOT_FOUND, f"no such page: {path}\n".encode(), "text/plain; charset=utf-8")
 
     # -- websocket -------------------------------------------------------------------------------
-    async def _client(self, connection: ServerConnection) -> None:
+    async def _client(self, connection) -> None:
         pusher = asyncio.create_task(self._push(connection))
         try:
             async for message in connection:
@@ -135,7 +139,7 @@ class MonitorServer:
         finally:
             pusher.cancel()
 
-    async def _push(self, connection: ServerConnection) -> None:
+    async def _push(self, connection) -> None:
         since = 0
         loop = asyncio.get_running_loop()
         next_t = loop.time()
