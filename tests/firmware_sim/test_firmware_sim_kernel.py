@@ -66,7 +66,8 @@ def test_generated_c_carries_the_numbered_tick_steps(default_image, tmp_path):
 
 
 @pytest.mark.needs_arm
-def test_emulated_cortex_m4_bit_exact_5000_ticks(default_image, stream, reference_outputs, tmp_path):
+@pytest.mark.parametrize("n_ticks", [1500, pytest.param(TICKS, marks=pytest.mark.slow)])
+def test_emulated_cortex_m4_bit_exact(default_image, stream, reference_outputs, tmp_path, n_ticks):
     from firmware_sim.arm_emulator import CortexMEmulator
     from firmware_sim.c_codegen import generate
     from firmware_sim.cross_build import build_target
@@ -75,19 +76,21 @@ def test_emulated_cortex_m4_bit_exact_5000_ticks(default_image, stream, referenc
     build = build_target(gen.sources, gen.out_dir, tmp_path / "build", "cortex-m4")
     emu = CortexMEmulator(build.binary, "cortex-m4")
     outs, instr, fp = [], [], 0
-    for v in stream:
+    for v in stream[:n_ticks]:
         _, out, c = emu.tick(int(v))
         outs.append(out)
         instr.append(c.instructions)
         fp += c.classes["fp"]
     outs = np.stack(outs)
-    mism = np.flatnonzero((outs != reference_outputs).any(axis=1))
+    mism = np.flatnonzero((outs != reference_outputs[:n_ticks]).any(axis=1))
     assert mism.size == 0, f"emulated Cortex-M4 differs from the numpy reference at ticks {mism[:10]}"
     assert fp == 0, "floating-point instructions executed in the tick path"
+    assert np.unique(outs[:, 0]).size > 20
     instr = np.array(instr)
     assert 10_000 < instr.max() < 1_000_000
-    # O(1) per tick: the last 1000 ticks cost what the first 1000 did (no growth with history).
-    assert instr[-1000:].mean() < 1.02 * instr[:1000].mean()
+    # O(1) per tick: the last third costs what the first third did (no growth with history).
+    third = n_ticks // 3
+    assert instr[-third:].mean() < 1.02 * instr[:third].mean()
 
 
 @needs_gcc
