@@ -161,9 +161,10 @@ def test_capture_replay_shows_states_as_received(tmp_path, tiny_encoder):
         state.save()
 
 
-def test_standin_device_vanishes_and_the_monitor_recovers(tiny_encoder):
-    source = StandinSource(tiny_encoder)
-    state = MonitorState(MonitorConfig(), STATES, HostEncoder(tiny_encoder, None, "tiny"), source.description)
+@pytest.mark.parametrize("stream", ["states", "raw"])
+def test_standin_device_vanishes_and_the_monitor_recovers(stream, tiny_encoder):
+    source = StandinSource(tiny_encoder, stream=stream)
+    state = MonitorState(MonitorConfig(), source.kind, HostEncoder(tiny_encoder, None, "tiny"), source.description)
     source.attach(state)
     source.start()
     try:
@@ -175,6 +176,7 @@ def test_standin_device_vanishes_and_the_monitor_recovers(tiny_encoder):
         _wait(lambda: state.status()["frames"] > before + 5, what="frames after the reconnect")
         s = state.status()
         assert s["link_state"] == "receiving" and s["device"]["replugs"] == 1 and s["last_error"] is None
+        assert s["stream"] == (STATES if stream == "states" else SAMPLES) and s["state_width"] == 8
     finally:
         source.stop()
 

@@ -24,6 +24,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                           "(DIR or DIR/states.tacwire)")
     src.add_argument("--port", metavar="PORT", help="serial device of a fingertip streaming tacwire state frames")
     src.add_argument("--device", choices=("standin",), help="the Python stand-in device over a pty")
+    p.add_argument("--device-stream", choices=("states", "raw"), default="states",
+                   help="what the stand-in device sends: its encoder's states (default, as the firmware) or its raw "
+                        "force samples (the host then runs the encoder)")
     p.add_argument("--baud", type=bounded_int(1, 20_000_000, "--baud"), default=921_600,
                    help="serial bit rate (ignored by USB CDC; default 921600)")
     p.add_argument("--checkpoint", default=None,
@@ -58,19 +61,20 @@ def open_source(args, host):
         return RecordingReplay.from_file(path)
     if args.port is not None:
         return SerialSource(args.port, args.baud)
-    return StandinSource(host.encoder)
+    return StandinSource(host.encoder, stream=args.device_stream)
 
 
 def build_monitor(args):
     """(MonitorState, source, MonitorServer) wired together, nothing started."""
     # imported here: `python -m vla_adapter --help` and the other commands do not load torch or the web server
     from .host_encoder import HostEncoder
-    from .monitor_state import SAMPLES, MonitorConfig, MonitorState
+    from .monitor_state import MonitorConfig, MonitorState
     from .server import MonitorServer
+    from .stream_source import RecordingReplay
 
     host = HostEncoder.from_checkpoint(args.checkpoint)
     source = open_source(args, host)
-    if source.kind == SAMPLES and source.n_channels != host.n_channels:
+    if isinstance(source, RecordingReplay) and source.n_channels != host.n_channels:
         raise MonitorError(f"{args.replay}: {source.n_channels} force channel(s), the encoder "
                            f"({args.checkpoint or 'fresh default'}) expects {host.n_channels}")
     cfg = MonitorConfig(record_s=args.record_s)

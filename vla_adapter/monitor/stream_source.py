@@ -235,19 +235,40 @@ class SerialSource:
             self.link.stop()
 
 
-class StandinSource(SerialSource):
-    """The Python stand-in device (its own encoder stepping a generated button episode at 100 Hz) behind a pty."""
+class _RawForceSource:
+    """A device that streams its force samples (one raw-sample frame per tick, newtons) instead of states."""
 
-    def __init__(self, encoder, rate_hz: float = 100.0) -> None:
+    def __init__(self, force_N: np.ndarray, sample_period_us: int) -> None:
+        self.force = np.asarray(force_N, np.float32).reshape(-1, 1)
+        self.sample_period_us = sample_period_us
+
+    def next_frame(self, seq: int, device_time_us: int) -> RawSampleFrame:
+        return RawSampleFrame(seq % (1 << 32), device_time_us, self.force[seq % len(self.force)],
+                              self.sample_period_us)
+
+
+class StandinSource(SerialSource):
+    """The Python stand-in device behind a pty, on a generated button episode at 100 Hz: ``stream="states"`` steps
+    its own encoder and sends the states (as the firmware does by default), ``"raw"`` sends the force samples."""
+
+    def __init__(self, encoder, rate_hz: float = 100.0, stream: str = "states") -> None:
         from tacwire.pty_device import PtyDevice
         from vla_adapter.device_standin import DeviceLoop, EncoderStepSource
 
+        if stream not in ("states", "raw"):
+            raise MonitorError(f"stand-in stream {stream!r} must be 'states' or 'raw'")
         force, _ = generate_batch(GeneratorConfig(task="button", length_ticks=6000), 1, STANDIN_SEED)
+        if stream == "states":
+            frames = EncoderStepSource(encoder, force[0, :, 0])
+        else:
+            frames = _RawForceSource(force[0, :, 0], int(round(1e6 / rate_hz)))
         self._dir = Path(tempfile.mkdtemp(prefix="tacmamba-monitor-"))
         self.device = PtyDevice(link_path=self._dir / "standin")
-        self.loop = DeviceLoop(self.device, EncoderStepSource(encoder, force[0, :, 0]), rate_hz)
+        self.loop = DeviceLoop(self.device, frames, rate_hz)
         super().__init__(self.device.port)
-        self.description = "Python stand-in device (encoder on a generated button episode, 100 Hz) over a pty"
+        self.kind = STATES if stream == "states" else SAMPLES
+        what = "its encoder's states" if stream == "states" else "its force samples"
+        self.description = f"Python stand-in device (generated button episode, {what} at 100 Hz) over a pty"
 
     def attach(self, state: MonitorState) -> None:
         super().attach(state)
