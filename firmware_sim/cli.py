@@ -7,6 +7,12 @@ run:     simulate the 100 Hz firmware loop of a firmware image on one MCU profil
 budget:  per MCU profile, does the encoder fit the 10 ms tick, for a sweep of (d_model, n_layers); prints the
          table and writes DIR/firmware_budget.md and DIR/firmware_budget.json. Exit 1 when --image is given and
          does not fit the tick on a --must-fit profile.
+project: write a flashable firmware source tree for a board (DIR/Makefile, startup, drivers, the generated
+         kernel, the tacwire codec, README with pins and flashing); `make -C DIR` builds DIR/build/firmware.elf
+         and .bin (--build runs it and records the section sizes in DIR/project.json).
+hil:     hardware-in-the-loop replay: build the project, boot it in QEMU, stream a recording into its UART,
+         compare every state frame with the numpy integer kernel; writes DIR/hil_report.json and DIR/uart_tx.bin.
+         Exit 1 when a tick is not bit-exact or a frame was lost.
 
 Exit codes: 0 ok, 1 a check failed, 2 usage, 3 bad input (one line `error: ...`), 130 interrupted.
 """
@@ -61,7 +67,6 @@ def _read_image(path: str):
 
 
 def cmd_run(args) -> int:
-    from .adc_model import ADCConfig
     from .firmware_loop import LoopConfig
     from .firmware_run import choose_emulator, run_firmware
     from .force_input import load_force
@@ -70,8 +75,7 @@ def cmd_run(args) -> int:
     from .state_link import LinkConfig
 
     profile = get_profile(args.profile)
-    adc = ADCConfig(bits=args.adc_bits, min_N=args.adc_min_n, max_N=args.adc_max_n,
-                    noise_lsb_rms=args.adc_noise_lsb, seed=args.seed)
+    adc = _adc_config(args)
     loop = LoopConfig(overrun_policy=args.policy,
                       link=LinkConfig(kind=args.link, baud=args.baud, every_n_ticks=args.link_every))
     out = Path(args.out)
@@ -207,6 +211,134 @@ def _image_rows(image, ticks: int, use_emu: bool):
     return rows_for_image(image, measures)
 
 
+def cmd_project(args) -> int:
+    from .board_project import ProjectConfig, build_project, get_board, write_project
+
+    board = get_board(args.board)
+    out = Path(args.out)
+    refuse_output_onto_inputs([out], [args.image])
+    image = _read_image(args.image)
+    cfg = ProjectConfig(baud=args.baud, adc=_adc_config(args))
+    with staged_output_dir(out, "firmware_sim project", overwrite=args.overwrite, inputs=[args.image]) as stage:
+        info = write_project(image, board, stage, cfg, image_name=Path(args.image).name)
+        if args.build:
+            from tacbase.atomic_output import atomic_write_json
+
+            info["sizes_bytes"] = build_project(stage, input_source=args.input_source, overrun=args.policy)
+            info.update(input_source=args.input_source, overrun_policy=args.policy)
+            atomic_write_json(stage / "project.json", info)
+    if not args.quiet:
+        sizes = info.get("sizes_bytes")
+        print(f"wrote the {board.name} project to {out}" + (f"; build/firmware.elf text {sizes['text']} B, data "
+                                                             f"{sizes['data']} B, bss {sizes['bss']} B" if sizes
+                                                             else f"; build it with: make -C {out}"))
+    return 0
+
+
+def cmd_hil(args) -> int:
+    from tacbase.atomic_output import atomic_write_bytes, atomic_write_json
+
+    from .board_project import ProjectConfig, build_project, get_board, write_project
+    from .force_input import recording_force
+    from .hil_replay import QemuBoard, compare, expected_wire_states, replay, require_qemu
+
+    board = get_board(args.board)
+    require_qemu()
+    out = Path(args.out)
+    inputs = [args.image, args.recording]
+    refuse_output_onto_inputs([out], inputs)
+    image = _read_image(args.image)
+    n_ch = int(image.config["n_channels"])
+    force = recording_force(args.recording, n_ch, args.ticks)
+    adc = _adc_config(args)
+    codes = np.stack([adc.sample(force.force_N[:, c]) for c in range(n_ch)], axis=1)
+    expected = expected_wire_states(image, adc.to_q12(codes))
+    time_limit = args.time_limit if args.time_limit else 60.0 + 3.0 * force.ticks / 100.0
+    cfg = ProjectConfig(baud=args.baud, adc=adc)
+    with staged_output_dir(out, "firmware_sim hil", overwrite=args.overwrite, inputs=inputs) as stage:
+        write_project(image, board, stage / "project", cfg, image_name=Path(args.image).name)
+        sizes = build_project(stage / "project", input_source="replay", overrun=args.policy)
+        with QemuBoard(stage / "project" / "build" / "firmware.elf", board.qemu_machine) as qemu:
+            hil = replay(qemu, codes, cfg.baud, time_limit)
+        report = compare(hil, expected)
+        report.update(board=board.name, qemu_machine=board.qemu_machine, input=force.description,
+                      image=str(args.image), overrun_policy=args.policy, wall_s=round(hil.wall_s, 3),
+                      firmware_sizes_bytes=sizes, device_counters=hil.device_counters,
+                      host_decoder_counters=hil.decoder_counters,
+                      adc={"bits": adc.bits, "min_N": adc.min_N, "max_N": adc.max_N,
+                           "noise_lsb_rms": adc.noise_lsb_rms, "seed": adc.seed})
+        atomic_write_bytes(stage / "uart_tx.bin", hil.uart_tx)
+        atomic_write_json(stage / "hil_report.json", report)
+    ok = report["mismatched_ticks"] == 0 and report["frames_lost"] == 0
+    if not args.quiet:
+        print(f"{board.name} on qemu -M {board.qemu_machine}: {report['ticks']} ticks, {report['bit_exact_ticks']} "
+              f"bit-exact, {report['mismatched_ticks']} mismatched, {report['frames_lost']} lost, "
+              f"{report['crc_errors']} CRC errors, {hil.wall_s:.1f} s; wrote {out / 'hil_report.json'}")
+    if not ok:
+        print(f"check failed: {report['mismatched_ticks']} mismatched ticks (first {report['first_mismatched_tick']}), "
+              f"{report['frames_lost']} frames lost", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _adc_config(args):
+    from .adc_model import ADCConfig
+
+    return ADCConfig(bits=args.adc_bits, min_N=args.adc_min_n, max_N=args.adc_max_n,
+                     noise_lsb_rms=args.adc_noise_lsb, seed=args.seed)
+
+
+def _add_adc(p) -> None:
+    p.add_argument("--adc-bits", type=bounded_int(6, 16, "--adc-bits"), default=12)
+    p.add_argument("--adc-min-n", type=bounded_float(-1e4, 1e4, "--adc-min-n"), default=-2.0,
+                   help="force at ADC code 0 [N]")
+    p.add_argument("--adc-max-n", type=bounded_float(-1e4, 1e4, "--adc-max-n"), default=20.0,
+                   help="force at ADC full scale [N]")
+    p.add_argument("--adc-noise-lsb", type=bounded_float(0.0, 1e3, "--adc-noise-lsb"), default=0.5,
+                   help="input-referred ADC noise [LSB rms]")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def _add_project(sub) -> None:
+    from .board_project import BOARDS
+
+    p = sub.add_parser("project", help="write a flashable firmware source tree for a board",
+                       description="Write a self-contained firmware project; `make -C DIR` builds "
+                                   "DIR/build/firmware.elf and DIR/build/firmware.bin.")
+    p.add_argument("--image", required=True, help="tacmamba.fwimg from encoder_export")
+    p.add_argument("--board", default="stm32f405", help=f"one of: {', '.join(BOARDS)}")
+    add_out(p, what="project directory (new, empty, or an earlier project of this command with --overwrite)")
+    p.add_argument("--baud", type=bounded_int(9600, 4_000_000, "--baud"), default=921600)
+    p.add_argument("--build", action="store_true", help="also run make and record the section sizes")
+    p.add_argument("--input-source", choices=("replay", "adc"), default="replay",
+                   help="input of the --build: samples over the UART (replay) or the ADC (a real fingertip)")
+    p.add_argument("--policy", default="skip", choices=POLICIES, help="overrun policy of the --build")
+    _add_adc(p)
+    add_quiet(p)
+    p.set_defaults(func=cmd_project)
+
+
+def _add_hil(sub) -> None:
+    from .board_project import BOARDS
+    from .hil_replay import MAX_HIL_TICKS
+
+    h = sub.add_parser("hil", help="replay a recording through the board firmware booted in QEMU",
+                       description="Hardware-in-the-loop replay; writes hil_report.json and uart_tx.bin into --out.")
+    h.add_argument("--image", required=True, help="tacmamba.fwimg from encoder_export")
+    h.add_argument("--recording", required=True, help="recording .npz/.csv (tactile_data format)")
+    h.add_argument("--board", default="stm32f405", help=f"one of: {', '.join(BOARDS)}")
+    add_out(h, what="output directory (new, empty, or an earlier hil run with --overwrite)")
+    h.add_argument("--ticks", type=bounded_int(1, MAX_HIL_TICKS, "--ticks"), default=None,
+                   help=f"replay the first N 100 Hz ticks (at most {MAX_HIL_TICKS}; default the whole recording)")
+    h.add_argument("--time-limit", type=bounded_float(1.0, 86400.0, "--time-limit"), default=None,
+                   help="hard limit on the QEMU run [s] (default 60 + 3 x the replay's real time)")
+    h.add_argument("--baud", type=bounded_int(9600, 4_000_000, "--baud"), default=921600)
+    h.add_argument("--policy", default="skip", choices=POLICIES, help="overrun policy built into the firmware")
+    _add_adc(h)
+    add_quiet(h)
+    h.set_defaults(func=cmd_hil)
+
+
 def _add_run(sub) -> None:
     r = sub.add_parser("run", help="simulate the firmware loop of an image on one MCU profile",
                        description="Simulate the 100 Hz firmware loop; writes timing.json, timeline.png, states.npz "
@@ -223,14 +355,7 @@ def _add_run(sub) -> None:
     r.add_argument("--baud", type=bounded_int(1200, 12_000_000, "--baud"), default=921600)
     r.add_argument("--link-every", type=bounded_int(1, 1000, "--link-every"), default=1,
                    help="one state frame every N ticks")
-    r.add_argument("--adc-bits", type=bounded_int(6, 16, "--adc-bits"), default=12)
-    r.add_argument("--adc-min-n", type=bounded_float(-1e4, 1e4, "--adc-min-n"), default=-2.0,
-                   help="force at ADC code 0 [N]")
-    r.add_argument("--adc-max-n", type=bounded_float(-1e4, 1e4, "--adc-max-n"), default=20.0,
-                   help="force at ADC full scale [N]")
-    r.add_argument("--adc-noise-lsb", type=bounded_float(0.0, 1e3, "--adc-noise-lsb"), default=0.5,
-                   help="input-referred ADC noise [LSB rms]")
-    r.add_argument("--seed", type=int, default=0)
+    _add_adc(r)
     r.add_argument("--no-emulator", action="store_true", help="numpy kernel + MAC cycle model only")
     r.add_argument("--no-check", action="store_true", help="skip the per-tick comparison with the numpy kernel")
     r.add_argument("--pty", help="also stream the frames through a tacwire pty at this link path")
@@ -266,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="cmd", required=True)
     _add_run(sub)
     _add_budget(sub)
+    _add_project(sub)
+    _add_hil(sub)
     return ap
 
 

@@ -206,6 +206,8 @@ COUNTER_NAMES = (
     "held_frames",           # hold policy: the previous state sent again in a late step's slot
     "skipped_ticks",         # skip policy: samples discarded by an overrun
     "commands",              # commands carried out
+    "tx_frames_dropped",     # frames not sent because the TX ring was full
+    "samples_dropped",       # replay input: samples refused because the sample queue was full
 )
 
 

@@ -1,0 +1,38 @@
+# Builds build/firmware.elf and build/firmware.bin with arm-none-eabi-gcc; no vendor SDK.
+#   make                  replay input (force samples arrive over USART1 as tacwire raw-sample frames)
+#   make INPUT=adc        ADC1 channel 0 (PA0) input, for a real fingertip
+#   make OVERRUN=hold     re-send the previous state in a slot a late step missed (default: skip)
+CC := arm-none-eabi-gcc
+OBJCOPY := arm-none-eabi-objcopy
+SIZE := arm-none-eabi-size
+INPUT ?= replay
+OVERRUN ?= skip
+
+CPU := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16
+CFLAGS := $(CPU) -std=c99 -O3 -g -Wall -Wextra -Werror -Wdouble-promotion -Wfloat-conversion \
+          -ffreestanding -fno-builtin -ffunction-sections -fdata-sections -Iinclude -Ikernel -Itacwire
+ifeq ($(INPUT),adc)
+CFLAGS += -DFW_INPUT_ADC
+else
+CFLAGS += -DFW_INPUT_REPLAY
+endif
+ifeq ($(OVERRUN),hold)
+CFLAGS += -DFW_OVERRUN_HOLD
+endif
+SRC := src/startup.c src/clock.c src/uart.c src/adc.c src/main.c kernel/tacmamba_step.c tacwire/tacwire.c
+HDR := $(wildcard include/*.h kernel/*.h tacwire/*.h)
+
+all: build/firmware.bin
+	$(SIZE) build/firmware.elf
+
+build/firmware.elf: $(SRC) $(HDR) stm32f405.ld Makefile
+	mkdir -p build
+	$(CC) $(CFLAGS) -nostdlib -Wl,--gc-sections -Wl,-Map,build/firmware.map -T stm32f405.ld $(SRC) -lgcc -o $@
+
+build/firmware.bin: build/firmware.elf
+	$(OBJCOPY) -O binary $< $@
+
+clean:
+	rm -rf build
+
+.PHONY: all clean
