@@ -19,6 +19,7 @@ from .run_limits import MAX_CALIB_STREAMS, MAX_EVAL_EPISODES, MAX_TICKS, MIN_STR
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of `python -m encoder_export` (one command; --verify-image switches to verification)."""
     ap = argparse.ArgumentParser(prog="python -m encoder_export",
                                  description="Export the TacMamba step: fp32 ONNX, int16x8 integer ONNX (+ float-QDQ "
                                              "variant), firmware image, C header and a parity report.")
@@ -48,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run the CLI on `argv` and return its exit code (module docstring)."""
     return run(build_parser, argv)
 
 
@@ -61,6 +63,7 @@ def cmd(args) -> int:
 
 
 def export(args) -> int:
+    """Run the export; 0 when every check passed, 1 when one failed (the outputs are written either way)."""
     from tacmamba.config import EncoderConfig
 
     from .export import run_export

@@ -32,10 +32,12 @@ def state_names(n_layers: int) -> list[str]:
 
 
 def input_names(n_layers: int) -> list[str]:
+    """Step-model inputs: "x" then the state names."""
     return ["x"] + state_names(n_layers)
 
 
 def output_names(n_layers: int) -> list[str]:
+    """Step-model outputs: "feature" then each state name with "_out"."""
     return ["feature"] + [n + "_out" for n in state_names(n_layers)]
 
 

@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import onnxruntime as ort
 import torch
-from tqdm import tqdm
 
 from integer_step import IntegerStep, quantize_input
+from tacbase.progress import progress as progress_bar
 from tacmamba.encoder import TacMambaEncoder
 
 from .errors import ExportError
@@ -47,7 +47,7 @@ def torch_rollout(encoder: TacMambaEncoder, x: np.ndarray, progress: bool = Fals
     """x (L, C) force [N] -> (features (L, C*D), per-tick list of state tensor lists as numpy)."""
     st = encoder.init_state(1)
     feats, states = [], []
-    for t in tqdm(range(x.shape[0]), desc="torch step", disable=not progress, leave=False, mininterval=2.0):
+    for t in progress_bar(range(x.shape[0]), desc="torch step", quiet=not progress, leave=False, mininterval=2.0):
         f, st = encoder.step(torch.from_numpy(x[t:t + 1]), st)
         feats.append(f.numpy()[0])
         states.append([s.numpy().copy() for s in st.tensors()])
@@ -76,7 +76,7 @@ def ort_rollout(sess: ort.InferenceSession, encoder: TacMambaEncoder | None, x: 
     names = [i.name for i in sess.get_inputs()]
     st = zero_states(sess)
     feats, states = [], []
-    for t in tqdm(range(x.shape[0]), desc=desc, disable=not progress, leave=False, mininterval=2.0):
+    for t in progress_bar(range(x.shape[0]), desc=desc, quiet=not progress, leave=False, mininterval=2.0):
         out = sess.run(None, dict(zip(names, [x[t:t + 1]] + st)))
         feats.append(out[0][0])
         st = out[1:]
@@ -152,7 +152,7 @@ def integer_parity(kernel: IntegerStep, encoder, x, float_rollout, f_int8=None, 
     fine = 2.0 ** -16 if kernel.state_bits == 32 else 1.0
     scales = [np.asarray(kernel.image[f"L{i}.ssm.scale"], np.float64)[None] * fine for i in range(n)]
     limit = 2 ** (kernel.state_bits - 1) - 1
-    for t in tqdm(range(x.shape[0]), desc="integer kernel", disable=not progress, leave=False, mininterval=2.0):
+    for t in progress_bar(range(x.shape[0]), desc="integer kernel", quiet=not progress, leave=False, mininterval=2.0):
         fq, st = kernel.step(xq[t:t + 1], st)
         feats.append(fq[0])
         sat += sum(int(np.count_nonzero(np.abs(s.astype(np.int64)) >= limit)) for s in st.ssm)
@@ -207,7 +207,7 @@ def onnx_vs_kernel_lsb(sess, step, x: np.ndarray, feat_scale: float, progress: b
     xf = np.asarray(x, np.float32)
     feat, state = [], []
     first = None
-    for t in tqdm(range(x.shape[0]), desc="onnx vs integer kernel", disable=not progress, leave=False,
+    for t in progress_bar(range(x.shape[0]), desc="onnx vs integer kernel", quiet=not progress, leave=False,
                   mininterval=2.0):
         out = sess.run(None, dict(zip(names, [xf[t:t + 1]] + st_o)))
         st_o = out[1:]

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
+from tacbase.progress import progress as progress_bar
 from tactile_data import TASKS, GeneratorConfig, generate_batch
 
 from .parity import ort_rollout
@@ -45,6 +45,7 @@ def fit_readout(feats: np.ndarray, labels: np.ndarray, ridge: float = 1e-2):
 
 
 def predict(readout, feats: np.ndarray) -> np.ndarray:
+    """feats (n, feature_dim) -> predicted class (n,) int of the fitted linear readout (W, mean, std)."""
     W, mean, std = readout
     X, _, _ = _design(feats, mean, std)
     return np.argmax(X @ W, axis=1)
@@ -73,6 +74,9 @@ def trained_readout(encoder, extra: dict):
 @torch.no_grad()
 def accuracy_drop(encoder, int8_session, kernel, extra: dict, n_train: int = 8, n_test: int = 4,
                   length: int = 5000, seed: int = 0, progress: bool = False) -> dict:
+    """Readout accuracy (fraction of correct count queries) on float features, the int8 ONNX session's and the
+    integer kernel's, over n_test held-out episodes of `length` 100 Hz ticks; drops in percentage points
+    (module docstring for the protocol)."""
     extra = extra if isinstance(extra, dict) else {}
     task = extra.get("train_config", {}).get("task") or extra.get("task") or "button"
     task = task if task in TASKS else "button"
@@ -99,8 +103,7 @@ def accuracy_drop(encoder, int8_session, kernel, extra: dict, n_train: int = 8, 
     y = yte[:, q].reshape(-1)
     f_float = encoder(torch.from_numpy(xte)).numpy()[:, q].reshape(-1, encoder.feature_dim)
     f_int8 = np.concatenate([ort_rollout(int8_session, encoder, xte[i], False)[0][q]
-                             for i in tqdm(range(n_test), desc="int8 ONNX episodes", disable=not progress,
-                                           leave=False)])
+                             for i in progress_bar(range(n_test), desc="int8 ONNX episodes", quiet=not progress)])
     f_kernel = kernel.rollout(xte)[0][:, q].reshape(-1, encoder.feature_dim)
     acc = {name: float(np.mean(predict_fn(f) == y)) for name, f in
            (("float", f_float), ("int8_onnx", f_int8), ("integer_kernel", f_kernel))}

@@ -16,14 +16,15 @@ tacbase):
 ========================  ===================================================================================
 
 Glossary (mamba-minimal style): the single-letter names of the code, the image and the spec, and the
-symbols of the paper (Sec. III-A, Eq. 2) and of Gu & Dao (Mamba, 2023, Algorithm 2).
+symbols of the paper (Sec. III-A: Eq. 1, dh/dt = A h + B x, y = C h; Eq. 2, h_t = A-bar h_{t-1} + B-bar x_t)
+and of Gu & Dao (Mamba, 2023, Sec. 3 and Algorithm 2).
 
 ====  =================  ===========================================================================
 name  config word        meaning (paper / Gu & Dao symbol)
 ====  =================  ===========================================================================
 D     d_model            width of the residual stream h and of the feature per channel (D)
-E     d_inner            inner width of a Mamba block, expand * D (Gu & Dao: E*D, the "ED" of the paper)
-N     d_state            SSM state size per inner channel (N)
+E     d_inner            inner width of a Mamba block, expand * D (Gu & Dao write ED: their E is `expand`)
+N     d_state            SSM state size per inner channel (N: h(t) in R^N in the paper and Gu & Dao)
 K     d_conv             kernel length of the causal depthwise conv (Gu & Dao: the conv1d of width 4)
 R     dt_rank            rank of the Delta projection, ceil(D / 16) (Gu & Dao: dt_rank)
 C     n_channels         force channels of the fingertip; each runs the network independently
@@ -31,8 +32,8 @@ L     (stream length)    ticks of a rollout (Gu & Dao: sequence length L); layer
 A     L{l}.A.q           state matrix, diagonal and negative: A = -exp(A_log) (A); stored |A| / ln 2
 B, C  x_proj output      input and output projections of the selective SSM, functions of x_t (B_t, C_t)
 Delta softplus output    step size, softplus(dt_proj(dr)) (Delta_t); dr is x_proj's first R outputs
-dA    decay              exp(Delta A) per (e, n) (A-bar, the zero-order-hold discretisation)
-dx    Delta * x          the input term before B (B-bar x_t = Delta_t B_t x_t for the ZOH of B)
+dA    decay              exp(Delta A) per (e, n) (A-bar = exp(Delta t A) of Eq. 2, zero-order hold)
+dx    Delta * x          the input term before B (B-bar x_t ~ Delta_t B_t x_t, Gu & Dao's simplified B-bar)
 h     ssm_state          SSM state (rows, E, N) (h_t); `h` in the kernels' residual code is the residual stream
 y     SSM output         C h + D_skip x (y_t); the D skip vector is section `L{l}.D.w` (D in Gu & Dao)
 z     gate branch        second half of in_proj, gate = SiLU(z) (the multiplicative gate of the Mamba block)

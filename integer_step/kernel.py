@@ -52,6 +52,7 @@ class IntegerState:
     ssm: list
 
     def copy(self) -> IntegerState:
+        """A deep copy (the kernels' step() works on one, so the caller's state is never modified)."""
         return IntegerState(self.revin.copy(), [c.copy() for c in self.conv], [s.copy() for s in self.ssm])
 
 
