@@ -40,10 +40,12 @@ class ADCConfig:
 
     @property
     def full_scale_code(self) -> int:
+        """The largest code, 2**bits - 1 (the code of max_N)."""
         return (1 << self.bits) - 1
 
     @property
     def lsb_N(self) -> float:
+        """Newtons per code step."""
         return (self.max_N - self.min_N) / self.full_scale_code
 
     def sample(self, force_N: np.ndarray) -> np.ndarray:
@@ -60,6 +62,7 @@ class ADCConfig:
         return np.clip(code, 0, self.full_scale_code).astype(np.int32)
 
     def to_newtons(self, code: np.ndarray) -> np.ndarray:
+        """ADC codes (any shape) -> force in newtons (float64, same shape), the centre of each code's step."""
         return self.min_N + np.asarray(code, dtype=np.float64) * self.lsb_N
 
     @property

@@ -57,6 +57,10 @@ class CallCount:
 
 @dataclass(frozen=True)
 class EntryTable:
+    """The firmware entry table at flash offset 0 (c_runtime/fw_runtime.c): Thumb addresses of fw_reset, fw_init
+    and fw_tick, the addresses of the fw_out (n_out int16) and fw_in (n_in int32) buffers, the kernel state size
+    in bytes and the end of .bss."""
+
     reset: int
     init: int
     tick: int
@@ -98,6 +102,7 @@ def _native_hook_lib():
 
 
 def have_unicorn() -> bool:
+    """True when the unicorn package (the emulated Cortex-M core) imports."""
     try:
         import unicorn  # noqa: F401
     except ImportError:

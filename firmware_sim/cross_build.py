@@ -45,10 +45,12 @@ class TargetBuild:
 
 
 def have_host_gcc() -> bool:
+    """True when the host C compiler `gcc` is on PATH."""
     return shutil.which("gcc") is not None
 
 
 def have_arm_gcc() -> bool:
+    """True when arm-none-eabi-gcc, -objcopy and -size are on PATH."""
     return all(shutil.which(t) for t in (ARM_GCC, ARM_OBJCOPY, ARM_SIZE))
 
 

@@ -56,14 +56,18 @@ class TickKernel(Protocol):
     flash_weight_bytes: int
     ram_state_bytes: int
 
-    def reset(self) -> None: ...
+    def reset(self) -> None:
+        """Zero the encoder state (the firmware's fw_init)."""
 
-    def tick(self, code: int) -> KernelTick: ...
+    def tick(self, code) -> KernelTick:
+        """One step on this tick's input; returns the (n_out,) int16 output and its cost."""
+
 
 
 @dataclass(frozen=True)
 class LoopConfig:
-    """tick_rate_hz: timer rate; overrun_policy: "skip" | "hold"; bound: cycle-model bound used."""
+    """tick_rate_hz: timer rate [Hz]; overrun_policy: "skip" | "hold"; bound: the cycle-model bound used
+    ("nominal", "low", "high"); link: the state link."""
 
     tick_rate_hz: float = 100.0
     overrun_policy: str = "skip"
@@ -101,10 +105,12 @@ class LoopResult:
 
     @property
     def ticks(self) -> int:
+        """Number of timer ticks simulated (samples offered)."""
         return int(self.release.size)
 
     @property
     def overruns(self) -> int:
+        """Ticks whose sample was not processed within its own period (late, skipped or dropped)."""
         return int(np.count_nonzero(self.action != 0))
 
 

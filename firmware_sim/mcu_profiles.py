@@ -56,6 +56,7 @@ class Cost:
                                    f"{self.high} ({self.source})")
 
     def at(self, bound: str) -> float:
+        """The constant at `bound` ("nominal", "low" or "high")."""
         if bound not in BOUNDS:
             raise FirmwareSimError(f"bound={bound!r} must be one of {BOUNDS}")
         return getattr(self, bound)
@@ -110,6 +111,7 @@ class MCUProfile:
 
     def cpi(self, classes: dict[str, int], taken_branches: int, flash_weight_bytes: int, instructions: int,
             bound: str = "nominal") -> float:
+        """Cycles per instruction of one tick's instruction mix (see cycles_for)."""
         if instructions <= 0:
             raise FirmwareSimError("CPI needs a positive instruction count")
         return self.cycles_for(classes, taken_branches, flash_weight_bytes, bound) / instructions
@@ -210,6 +212,7 @@ DEFAULT_PROFILE = "cortex-m4f-168"
 
 
 def get_profile(name: str) -> MCUProfile:
+    """The profile called `name` (a key of PROFILES), or FirmwareSimError listing the known ones."""
     try:
         return PROFILES[name]
     except KeyError:

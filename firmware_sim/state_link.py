@@ -42,6 +42,7 @@ class LinkConfig:
 
     @property
     def bytes_per_s_capacity(self) -> float:
+        """Usable link throughput [bytes/s]: baud / 10 for UART 8N1, 64 kB/s for USB full-speed CDC."""
         return self.baud / 10.0 if self.kind == "uart" else 64_000.0
 
 
@@ -80,5 +81,7 @@ class StateLink:
 
 
 def make_frame(seq: int, t_us: int, generation: int, out_q: np.ndarray, frac_bits: int) -> StateFrame:
+    """A state frame of the (n_out,) int16 wire payload `out_q` (value = raw * 2^-frac_bits), stamped `t_us`
+    microseconds of device time; `seq` wraps modulo 2^32."""
     return StateFrame(seq=seq % (1 << 32), device_time_us=int(t_us), encoder_generation=generation,
                       payload=np.asarray(out_q, dtype=np.int16), frac_bits=frac_bits)

@@ -17,6 +17,7 @@ CLASSES = ("alu", "load", "store", "ldm_regs", "stm_regs", "multiple", "mul", "d
 
 
 def is_32bit(hw: int) -> bool:
+    """True when the Thumb halfword `hw` starts a 32-bit (Thumb-2) instruction (top five bits 0b11101..0b11111)."""
     return (hw >> 11) in (0b11101, 0b11110, 0b11111)
 
 

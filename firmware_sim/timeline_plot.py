@@ -16,6 +16,8 @@ from .firmware_loop import LoopResult  # noqa: E402
 
 
 def plot_timeline(res: LoopResult, force_N: np.ndarray, path: Path, title: str = "") -> None:
+    """Write timeline.png to `path`: CPU time per tick [us] against the 10 ms deadline (log axis), the kernel's
+    share, late and skipped ticks, and `force_N` (T,) newtons below, all over device time [s]."""
     clock = res.profile.clock_hz
     budget_us = res.period_cycles / clock * 1e6
     ran = res.start >= 0

@@ -166,6 +166,8 @@ class FrameType(enum.IntEnum):
 
 
 class PayloadDType(enum.IntEnum):
+    """A state frame's payload element type (body byte 1)."""
+
     INT16 = 1
     FLOAT16 = 2
 
@@ -178,6 +180,8 @@ class SampleUnit(enum.IntEnum):
 
 
 class Command(enum.IntEnum):
+    """A command frame's command (body byte 1)."""
+
     RESET_ENCODER = 1
     SET_STREAM = 2
     REPORT_COUNTERS = 3
@@ -399,13 +403,16 @@ class RawSampleFrame:
 
     @property
     def n_samples(self) -> int:
+        """S, the samples per channel in this frame."""
         return int(self.samples.shape[0])
 
     @property
     def n_channels(self) -> int:
+        """C, the channels of each sample."""
         return int(self.samples.shape[1])
 
     def to_body(self) -> bytes:
+        """The un-stuffed body: header, samples, CRC-32 (see the module docstring)."""
         head = SAMPLE_HEADER.pack(FrameType.RAW_SAMPLES, int(self.unit), self.n_channels, 0, int(self.seq),
                                   int(self.device_time_us), int(self.sample_period_us), self.n_samples, 0)
         return _with_crc(head + self.samples.tobytes())
@@ -443,6 +450,7 @@ class CommandFrame:
             raise WireError(f"{self.command.name} takes no argument, got {self.argument}")
 
     def to_body(self) -> bytes:
+        """The 12-byte un-stuffed body."""
         return _with_crc(COMMAND_HEADER.pack(FrameType.COMMAND, int(self.command), int(self.argument),
                                              int(self.seq)))
 
@@ -475,6 +483,7 @@ class CountersFrame:
         object.__setattr__(self, "counters", dict(self.counters))
 
     def to_body(self) -> bytes:
+        """The un-stuffed body: header, counters, CRC-32."""
         values = list(self.counters.values())
         head = COUNTERS_HEADER.pack(FrameType.COUNTERS, len(values), int(self.stream), 0, int(self.seq),
                                     int(self.device_time_us), int(self.encoder_generation), 0)
@@ -619,6 +628,7 @@ class DecoderCounters:
     raw_frames_missing: int = 0
 
     def as_dict(self) -> dict[str, int]:
+        """Every counter by name."""
         return dict(self.__dict__)
 
 
@@ -658,6 +668,7 @@ class FrameDecoder:
         self._last_raw_seq = None
 
     def feed(self, data: bytes) -> list:
+        """Decode `data` (any fragment of the stream); the frames it completed, in order (never raises)."""
         if not isinstance(data, (bytes, bytearray)):
             data = bytes(data)
         frames: list[StateFrame] = []

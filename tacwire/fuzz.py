@@ -20,6 +20,8 @@ CORRUPTIONS = ("random_bytes", "truncate", "bit_flips", "insert_delete", "splice
 
 @dataclass
 class FuzzOutcome:
+    """One case: the corruption, frames sent, frames the decoder yielded, and those not identical to a sent one."""
+
     kind: str
     frames_sent: int
     frames_yielded: int
@@ -27,6 +29,7 @@ class FuzzOutcome:
 
 
 def clean_stream(rng: np.random.Generator, n_frames: int) -> tuple[list[StateFrame], bytes]:
+    """`n_frames` valid state frames (random length 1-64, int16 or float16 payloads) and their wire bytes."""
     n = int(rng.integers(1, 65))
     gen = int(rng.integers(0, 2**16))
     base = int(rng.integers(0, 2**32))
@@ -42,6 +45,7 @@ def clean_stream(rng: np.random.Generator, n_frames: int) -> tuple[list[StateFra
 
 
 def corrupt(rng: np.random.Generator, kind: str, stream: bytes) -> bytes:
+    """`stream` damaged by one corruption of kind `kind` (one of CORRUPTIONS)."""
     data = bytearray(stream)
     if kind == "random_bytes":
         return rng.integers(0, 256, size=int(rng.integers(0, 2048)), dtype=np.uint8).tobytes()
@@ -70,6 +74,7 @@ def corrupt(rng: np.random.Generator, kind: str, stream: bytes) -> bytes:
 
 
 def run_case(rng: np.random.Generator, kind: str, n_frames: int = 4) -> FuzzOutcome:
+    """Build, corrupt and decode one stream in random fragments; the outcome the invariant is checked on."""
     frames, stream = clean_stream(rng, n_frames)
     data = corrupt(rng, kind, stream)
     dec = FrameDecoder(synced_at_start=bool(rng.random() < 0.5))

@@ -79,10 +79,12 @@ class PtyDevice:
 
     @property
     def slave_path(self) -> str | None:
+        """The pty's own /dev/pts/N path (None while unplugged)."""
         return self._slave_path
 
     @property
     def plugged(self) -> bool:
+        """True while the device end is open."""
         return self._master is not None
 
     def unplug(self) -> None:
@@ -104,6 +106,7 @@ class PtyDevice:
         self.counters.replugs += 1
 
     def close(self) -> None:
+        """Unplug for good (the symlink, if any, is removed)."""
         self.unplug()
 
     def __enter__(self) -> PtyDevice:
