@@ -215,7 +215,9 @@ def run_benchmark(task: str = "button", models=TABLE_MODELS, seeds: int = 2, his
     if jobs < 1:
         raise ConfigError(f"bench-accuracy: --jobs={jobs!r} must be >= 1")
     t_start = time.perf_counter()
-    threads = 1 if jobs > 1 else max(1, min(2, os.cpu_count() or 1))
+    # at most 2 threads: the models are small, more threads only add synchronisation; a lower setting
+    # (OMP_NUM_THREADS, torch.set_num_threads) is kept
+    threads = 1 if jobs > 1 else max(1, min(2, torch.get_num_threads()))
     # slowest first, so parallel jobs finish together; rows go back to the table order afterwards
     run_order = sorted(models, key=lambda m: -RELATIVE_COST.get(m, 1.0))
     args = [(m, task, seeds, history, eval_episodes, overrides, tiny, progress and jobs == 1, threads)

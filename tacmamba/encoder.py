@@ -47,6 +47,7 @@ class EncoderState:
 
     @staticmethod
     def names(n_layers: int) -> list[str]:
+        """Names of :meth:`tensors` in export order for `n_layers` layers."""
         out = ["revin_state"]
         for i in range(n_layers):
             out += [f"conv_state_{i}", f"ssm_state_{i}"]
@@ -54,14 +55,19 @@ class EncoderState:
 
     @classmethod
     def from_tensors(cls, tensors) -> EncoderState:
+        """Inverse of :meth:`tensors` (revin, conv_0, ssm_0, conv_1, ssm_1, ...)."""
         tensors = list(tensors)
         return cls(revin=tensors[0], conv=tuple(tensors[1::2]), ssm=tuple(tensors[2::2]))
 
     def layer(self, i: int):
+        """(conv state (B * C, d_inner, d_conv - 1), SSM state (B * C, d_inner, d_state)) of layer i."""
         return self.conv[i], self.ssm[i]
 
 
 class TacMambaEncoder(nn.Module):
+    """Force (B, L, C) [N] -> per-tick features (B, L, C * d_model): RevIN, a shared 1 -> d_model embedding
+    per channel, n_layers Mamba blocks, RMSNorm; ``step`` does one tick in O(1) with an :class:`EncoderState`."""
+
     def __init__(self, config: EncoderConfig):
         super().__init__()
         if not isinstance(config, EncoderConfig):
@@ -74,9 +80,11 @@ class TacMambaEncoder(nn.Module):
 
     @property
     def feature_dim(self) -> int:
+        """Length of the per-tick feature: n_channels * d_model."""
         return self.config.feature_dim
 
     def init_state(self, batch: int = 1, device=None) -> EncoderState:
+        """The zero state for `batch` streams (RevIN statistics, conv buffers, SSM states)."""
         c = self.config
         per_layer = [layer.mixer.init_state(batch * c.n_channels, device) for layer in self.layers]
         return EncoderState(revin=self.revin.init_state(batch, c.n_channels, device),
@@ -127,4 +135,5 @@ class TacMambaEncoder(nn.Module):
         return feat, EncoderState(revin=revin_state, conv=tuple(convs), ssm=tuple(ssms))
 
     def slowest_time_constant_ticks(self) -> float:
+        """Time constant (ticks) of the slowest-decaying SSM mode at the zero-input Delta."""
         return max(layer.mixer.slowest_time_constant_ticks() for layer in self.layers)

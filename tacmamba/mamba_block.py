@@ -28,6 +28,7 @@ from .selective_scan import selective_scan, selective_step
 
 
 class MambaMixer(nn.Module):
+    """The selective SSM mixer of Gu & Dao 2023 (mamba-minimal naming): (b, L, d_model) -> (b, L, d_model)."""
     def __init__(self, cfg: EncoderConfig):
         super().__init__()
         self.d_model = cfg.d_model
@@ -125,9 +126,11 @@ class ResidualBlock(nn.Module):
         self.norm = RMSNorm(cfg.d_model, cfg.rms_norm_eps)
 
     def forward(self, h, state=None):
+        """h (b, L, d_model) -> (h + mixer(RMSNorm(h)) (b, L, d_model), new state)."""
         y, state = self.mixer(self.norm(h), state)
         return h + y, state
 
     def step(self, h_t, state):
+        """One tick: h_t (b, d_model) -> (h_t + mixer.step(RMSNorm(h_t)) (b, d_model), new state)."""
         y, state = self.mixer.step(self.norm(h_t), state)
         return h_t + y, state

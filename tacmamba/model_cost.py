@@ -14,6 +14,7 @@ from .config import EncoderConfig
 
 @dataclass(frozen=True)
 class StepCost:
+    """Per-tick cost of one encoder step: MACs, transcendental calls, state elements, parameters."""
     macs: int
     transcendentals: int
     state_elements: int
@@ -21,14 +22,17 @@ class StepCost:
 
     @property
     def state_bytes_fp32(self) -> int:
+        """Bytes of the recurrent state in float32."""
         return 4 * self.state_elements
 
     @property
     def state_bytes_int16(self) -> int:
+        """Bytes of the recurrent state in int16 (the firmware's layout)."""
         return 2 * self.state_elements
 
 
 def step_cost(cfg: EncoderConfig) -> StepCost:
+    """The :class:`StepCost` of one tick of the encoder `cfg` describes (counted from the config alone)."""
     D, E, N, K, R = cfg.d_model, cfg.d_inner, cfg.d_state, cfg.d_conv, cfg.dt_rank_resolved
     per_layer_macs = (
         D                       # pre-norm scale

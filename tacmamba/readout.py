@@ -27,6 +27,7 @@ class Readout(nn.Module):
         self.phase = nn.Linear(hidden, N_PHASES)
 
     def forward(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Features h (..., F) -> (count logits (..., n_count), phase logits (..., 4))."""
         z = self.trunk(h)
         return self.count(z), self.phase(z)
 
@@ -55,4 +56,5 @@ def readout_tick_weights(segments: np.ndarray, uniform_frac: float) -> np.ndarra
 
 
 def clip_count(count: np.ndarray, n_count: int) -> np.ndarray:
+    """Counts (any shape) clipped to the readout's classes 0 .. n_count - 1 (the last means '>= n_count - 1')."""
     return np.minimum(np.asarray(count), n_count - 1)

@@ -52,6 +52,7 @@ class RevIN(nn.Module):
         self.affine_bias = nn.Parameter(torch.zeros(n_channels))
 
     def init_state(self, batch: int, n_channels: int, device=None, dtype=torch.float64) -> torch.Tensor:
+        """Zeroed streaming statistics (batch, n_channels, 4) float64: (m, q, w, K) per channel, w = 0 = fresh."""
         return torch.zeros(batch, n_channels, 4, device=device, dtype=dtype)
 
     def _sigma(self, var: torch.Tensor) -> torch.Tensor:

@@ -10,7 +10,6 @@ periodic checkpoint and a manifest marked incomplete.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
@@ -115,7 +114,8 @@ def run_train(args) -> int:
     except OSError as exc:
         raise OutputError(f"--out {out}: cannot create it ({exc.strerror or exc})") from None
     write_manifest(out, COMMAND, complete=False)
-    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    # at most 2 threads: the model is small, more threads only add synchronisation; a lower setting is kept
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     t0 = time.perf_counter()
     try:
         res = train(cfg, progress=not args.quiet, checkpoint_path=ckpt, resume=resume)

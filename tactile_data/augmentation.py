@@ -38,6 +38,7 @@ class AugmentConfig:
 
 
 def amplitude_scale(force: np.ndarray, factor: float) -> np.ndarray:
+    """Force (L,) or (L, C) [N] times `factor` (dimensionless), same shape."""
     return np.asarray(force) * factor
 
 
@@ -64,6 +65,7 @@ def time_warp(force: np.ndarray, labels: dict[str, np.ndarray], rng: np.random.G
 
 
 def add_noise(force: np.ndarray, rng: np.random.Generator, white_N: float, pink_N: float) -> np.ndarray:
+    """Force (L,) or (L, C) [N] plus white (std `white_N` N) and pink (std `pink_N` N) noise, same shape."""
     f = np.asarray(force, dtype=float)
     L = f.shape[0]
     shape = f.shape

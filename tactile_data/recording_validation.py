@@ -39,6 +39,7 @@ def fail(path, where: str, msg: str) -> TactileDataError:
 
 
 def check_policy(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    """A policy argument must be one of `allowed` (a TactileDataError names it otherwise)."""
     if value not in allowed:
         raise TactileDataError(f"{name}={value!r}: expected one of {allowed}")
 

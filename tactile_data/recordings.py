@@ -66,10 +66,12 @@ class Recording:
 
     @property
     def n_samples(self) -> int:
+        """T, the number of samples."""
         return int(self.t_s.size)
 
     @property
     def n_channels(self) -> int:
+        """C, the number of force channels."""
         return int(self.force_N.shape[1])
 
     @property

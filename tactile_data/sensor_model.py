@@ -49,6 +49,7 @@ class SensorConfig:
 
     @property
     def lsb_N(self) -> float:
+        """One ADC count in newtons: 1.1 * range_N / 2^adc_bits."""
         return 1.1 * self.range_N / (2 ** int(self.adc_bits))
 
     def with_noise_scale(self, scale: float) -> SensorConfig:

@@ -67,10 +67,12 @@ class SwitchCurve:
 
     @property
     def travel_mm(self) -> float:
+        """Total travel of the switch in mm (last displacement sample)."""
         return float(self.disp_mm[-1])
 
     @property
     def is_tactile(self) -> bool:
+        """True for switches the data classifies as tactile (a bump in the force curve)."""
         return self.detected_class == "tactile"
 
 

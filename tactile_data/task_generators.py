@@ -101,6 +101,7 @@ class Episode:
 
     @property
     def contact_fraction(self) -> float:
+        """Fraction of ticks (0..1) in a contact phase (not free)."""
         return float(np.mean(self.labels["label_phase"] != PHASE_FREE))
 
 

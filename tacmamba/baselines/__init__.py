@@ -19,6 +19,7 @@ BASELINES = {
 
 
 def build_baseline(name: str, n_channels: int = 1, **kwargs):
+    """The baseline `name` (one of BASELINES) for `n_channels` force channels: (B, L, C) [N] -> (B, L, feature_dim)."""
     if name not in BASELINES:
         raise ValueError(f"unknown baseline {name!r}; choose one of {sorted(BASELINES)}")
     return BASELINES[name](n_channels=n_channels, **kwargs)

@@ -14,6 +14,8 @@ from .front_end import ChannelFrontEnd
 
 
 class CNN1DBaseline(nn.Module):
+    """Causal dilated 1-D convolutions over the embedded force: (B, L, C) [N] -> (B, L, C * d_model)."""
+
     name = "cnn1d"
 
     def __init__(self, n_channels: int = 1, d_model: int = 18, kernel_size: int = 5, dilations=(1, 2, 4, 8)):
@@ -27,25 +29,30 @@ class CNN1DBaseline(nn.Module):
 
     @property
     def receptive_field(self) -> int:
+        """Ticks one output sees: 1 + sum((kernel - 1) * dilation)."""
         return 1 + sum((self.kernel_size - 1) * d for d in self.dilations)
 
     def _pads(self):
         return [(self.kernel_size - 1) * d for d in self.dilations]
 
     def forward(self, x):
+        """Causal features (B, L, C * d_model) of force x (B, L, C) [N]."""
         h = self.front(x).transpose(1, 2)                      # (b*C, d, L)
         for conv, pad in zip(self.convs, self._pads()):
             h = h + F.gelu(conv(F.pad(h, (pad, 0))))
         return self.front.unfold(h.transpose(1, 2), x.shape[0])
 
     def history_feature(self, x):
+        """Feature (B, C * d_model) at the last tick of x (B, L, C) [N]."""
         return self.forward(x)[:, -1]
 
     def init_state(self, batch: int):
+        """(RevIN state, one zeroed (B * C, d_model, pad) buffer of past inputs per conv layer)."""
         bc = batch * self.front.n_channels
         return (self.front.init_state(batch), tuple(torch.zeros(bc, self.d_model, p) for p in self._pads()))
 
     def step(self, x_t, state):
+        """One tick: x_t (B, C) [N] -> feature (B, C * d_model) and the new state (O(receptive field))."""
         revin_state, buffers = state
         h, revin_state = self.front.step(x_t, revin_state)     # (b*C, d)
         new_buffers = []

@@ -23,9 +23,11 @@ class ChannelFrontEnd(nn.Module):
         self.embed = nn.Linear(1, d_model)
 
     def init_state(self, batch: int) -> torch.Tensor:
+        """Zeroed streaming-RevIN statistics (B, C, 4) float64."""
         return self.revin.init_state(batch, self.n_channels)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise and embed each channel: x (B, L, C) [N] -> (B * C, L, d_model)."""
         if x.ndim != 3 or x.shape[-1] != self.n_channels:
             raise ValueError(f"expected x of shape (batch, length, {self.n_channels}), got {tuple(x.shape)}")
         b, length, c = x.shape
@@ -33,6 +35,7 @@ class ChannelFrontEnd(nn.Module):
         return self.embed(xn.permute(0, 2, 1).reshape(b * c, length, 1))
 
     def step(self, x_t: torch.Tensor, revin_state: torch.Tensor):
+        """One tick: x_t (B, C) [N] -> ((B * C, d_model), new RevIN state)."""
         if x_t.ndim != 2 or x_t.shape[-1] != self.n_channels:
             raise ValueError(f"expected x_t of shape (batch, {self.n_channels}), got {tuple(x_t.shape)}")
         xn, revin_state = self.revin.step(x_t, revin_state)

@@ -14,6 +14,8 @@ from .front_end import ChannelFrontEnd
 
 
 class LSTMBaseline(nn.Module):
+    """A unidirectional LSTM over the embedded force: (B, L, C) [N] -> (B, L, C * hidden); O(1) per tick."""
+
     name = "lstm"
 
     def __init__(self, n_channels: int = 1, d_model: int = 16, hidden: int = 32, n_layers: int = 1):
@@ -24,18 +26,22 @@ class LSTMBaseline(nn.Module):
         self.feature_dim = n_channels * hidden
 
     def forward(self, x):
+        """Causal features (B, L, C * hidden) of force x (B, L, C) [N]."""
         out, _ = self.lstm(self.front(x))
         return self.front.unfold(out, x.shape[0])
 
     def history_feature(self, x):
+        """Feature (B, C * hidden) at the last tick of x (B, L, C) [N]."""
         return self.forward(x)[:, -1]
 
     def init_state(self, batch: int):
+        """(RevIN state, (h, c) each (n_layers, B * C, hidden) zeros)."""
         bc = batch * self.front.n_channels
         z = torch.zeros(self.n_layers, bc, self.hidden)
         return (self.front.init_state(batch), (z, z.clone()))
 
     def step(self, x_t, state):
+        """One tick: x_t (B, C) [N] -> feature (B, C * hidden) and the new state."""
         revin_state, hc = state
         h, revin_state = self.front.step(x_t, revin_state)
         out, hc = self.lstm(h.unsqueeze(1), hc)
@@ -43,6 +49,8 @@ class LSTMBaseline(nn.Module):
 
 
 class BiLSTMBaseline(nn.Module):
+    """A bidirectional LSTM: non-causal offline, so deployed it re-reads the whole history every tick."""
+
     name = "bilstm"
 
     def __init__(self, n_channels: int = 1, d_model: int = 16, hidden: int = 20, n_layers: int = 1):
@@ -66,6 +74,7 @@ class BiLSTMBaseline(nn.Module):
         return self.front.unfold(feat, x.shape[0])
 
     def init_state(self, batch: int):
+        """(RevIN state, empty history (B * C, 0, d_model) of embedded ticks): the step keeps every tick seen."""
         bc = batch * self.front.n_channels
         return (self.front.init_state(batch), torch.zeros(bc, 0, self.lstm.input_size))
 

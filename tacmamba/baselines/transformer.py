@@ -28,6 +28,8 @@ def sinusoidal_position(positions: torch.Tensor, d_model: int) -> torch.Tensor:
 
 
 class CausalSelfAttentionLayer(nn.Module):
+    """Pre-norm causal multi-head self-attention + GELU feed-forward, (b, L, d) -> (b, L, d)."""
+
     def __init__(self, d_model: int, n_heads: int, d_ff: int):
         super().__init__()
         self.n_heads = n_heads
@@ -56,6 +58,8 @@ class CausalSelfAttentionLayer(nn.Module):
 
 
 class TransformerBaseline(nn.Module):
+    """A causal Transformer over the embedded force: (B, L, C) [N] -> (B, L, C * d_model)."""
+
     name = "transformer"
 
     def __init__(self, n_channels: int = 1, d_model: int = 16, n_heads: int = 2, n_layers: int = 2, d_ff: int = 64):
@@ -77,9 +81,11 @@ class TransformerBaseline(nn.Module):
         return self.front.unfold(self._encode(self.front(x)), x.shape[0])
 
     def history_feature(self, x):
+        """Feature (B, C * d_model) at the last tick of x (B, L, C) [N]."""
         return self.forward(x)[:, -1]
 
     def init_state(self, batch: int):
+        """(RevIN state, empty history (B * C, 0, d_model) of embedded ticks)."""
         return (self.front.init_state(batch), torch.zeros(batch * self.front.n_channels, 0, self.d_model))
 
     def step(self, x_t, state):
@@ -97,9 +103,11 @@ class KVCacheTransformer(TransformerBaseline):
     name = "transformer_kv"
 
     def init_state(self, batch: int):
+        """(RevIN state, position 0, no cached keys/values yet)."""
         return (self.front.init_state(batch), 0, tuple(None for _ in self.layers))
 
     def step(self, x_t, state):
+        """One tick: x_t (B, C) [N] -> feature (B, C * d_model); appends this tick's keys/values."""
         revin_state, position, caches = state
         h, revin_state = self.front.step(x_t, revin_state)
         h = (h + sinusoidal_position(torch.tensor([position]), self.d_model)).unsqueeze(1)
