@@ -160,7 +160,16 @@ def replay(board: QemuBoard, codes: np.ndarray, baud: int, time_limit_s: float) 
             raise FirmwareSimError(f"{QEMU} exited (code {board.proc.poll() if board.proc else '?'}) mid-run")
         if time.monotonic() > deadline:
             raise FirmwareSimError(f"hil: the run exceeded its time limit of {time_limit_s:g} s")
-        data = port.read(4096)
+        try:
+            data = port.read(4096)
+        except serial.SerialException as exc:
+            # the pty vanishes when QEMU exits (a guest lockup ends the emulation)
+            try:
+                code = board.proc.wait(timeout=5) if board.proc is not None else None
+            except subprocess.TimeoutExpired:
+                code = "none (still running)"
+            raise FirmwareSimError(f"the board's serial port {board.pty} closed ({exc}); {QEMU} exit code {code}: "
+                                   "the firmware crashed or QEMU died") from None
         if data:
             last_byte = time.monotonic()
             capture.extend(data)

@@ -86,3 +86,80 @@ def test_hil_replay_is_bit_exact_on_every_tick(tiny_path, tmp_path):
     states = [f for f in frames if isinstance(f, StateFrame)]
     assert [f.seq for f in states] == list(range(150))
     assert [f.device_time_us for f in states] == [10_000 * k for k in range(150)]
+
+
+@pytest.fixture(scope="module")
+def tiny_board_elf(tiny_image, tmp_path_factory):
+    from firmware_sim.board_project import build_project, get_board, write_project
+
+    d = tmp_path_factory.mktemp("board")
+    write_project(tiny_image, get_board("stm32f405"), d)
+    build_project(d)
+    return d / "build" / "firmware.elf"
+
+
+def _until(port, dec, want, resend=None, max_reads=600):
+    """Read frames until want(frames) holds; `resend` bytes go out again every 20 reads (a board still booting
+    drops what arrives before its UART is on). The bound only ends a broken run."""
+    frames = []
+    for i in range(max_reads):
+        if resend is not None and i % 20 == 0:
+            port.write(resend)
+        frames += dec.feed(port.read(4096))
+        if want(frames):
+            return frames
+    raise AssertionError(f"board did not answer: got {frames}")
+
+
+@pytest.mark.needs_arm
+@pytest.mark.needs_qemu
+def test_board_commands_choose_the_stream_and_reset_the_encoder(tiny_board_elf):
+    import serial
+
+    from firmware_sim.hil_replay import QemuBoard
+    from tacwire import Command, CommandFrame, RawSampleFrame, Stream, encode_frame
+
+    def counters(seq):
+        return lambda fs: any(isinstance(f, CountersFrame) and f.seq == seq for f in fs)
+
+    with QemuBoard(tiny_board_elf, "netduinoplus2") as board:
+        port = serial.Serial(board.pty, 921600, timeout=0.05)
+        dec = FrameDecoder(accept=(StateFrame, RawSampleFrame, CountersFrame))
+        try:
+            _until(port, dec, counters(1), resend=encode_frame(CommandFrame(1, Command.REPORT_COUNTERS)))
+            fs = _until(port, dec, counters(2), resend=encode_frame(CommandFrame(2, Command.SET_STREAM, Stream.BOTH)))
+            assert fs[-1].stream is Stream.BOTH
+            port.write(encode_frame(RawSampleFrame(0, 0, np.array([[2500]], np.int32))))
+            fs = _until(port, dec, lambda fs: any(isinstance(f, StateFrame) for f in fs)
+                        and any(isinstance(f, RawSampleFrame) for f in fs))
+            first = next(f for f in fs if isinstance(f, StateFrame))
+            echo = next(f for f in fs if isinstance(f, RawSampleFrame))
+            assert first.encoder_generation == 0 and echo.samples.tolist() == [[2500]]
+            fs = _until(port, dec, counters(3), resend=encode_frame(CommandFrame(3, Command.RESET_ENCODER)))
+            assert next(f for f in fs if isinstance(f, CountersFrame)).encoder_generation == 1
+            port.write(encode_frame(RawSampleFrame(1, 10_000, np.array([[2500]], np.int32))))
+            fs = _until(port, dec, lambda fs: any(isinstance(f, StateFrame) for f in fs))
+            again = next(f for f in fs if isinstance(f, StateFrame))
+            # a fresh encoder state on the same input gives the same output, under the new generation
+            assert again.encoder_generation == 1 and again.seq == 0
+            assert again.payload.tobytes() == first.payload.tobytes()
+        finally:
+            port.close()
+    assert board.proc is None                         # QEMU is gone once the context ends
+
+
+@pytest.mark.needs_arm
+@pytest.mark.needs_qemu
+def test_a_board_that_never_answers_is_a_named_error_and_qemu_is_stopped(tiny_image, tmp_path):
+    from firmware_sim.c_codegen import generate
+    from firmware_sim.cross_build import build_target
+    from firmware_sim.errors import FirmwareSimError
+    from firmware_sim.hil_replay import QemuBoard, replay
+
+    # the unicorn harness image starts with an entry table, not a vector table: on the board it never boots
+    gen = generate(tiny_image, tmp_path / "src")
+    build = build_target(gen.sources, gen.out_dir, tmp_path / "build", "cortex-m4")
+    with QemuBoard(build.elf, "netduinoplus2") as board:
+        with pytest.raises(FirmwareSimError, match="did not answer REPORT_COUNTERS|the firmware crashed"):
+            replay(board, np.zeros((5, 1), np.int32), 921600, time_limit_s=3.0)
+    assert board.proc is None
