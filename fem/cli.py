@@ -1,4 +1,5 @@
-"""``python -m fem report [--cad DIR] --out DIR [--material NAME] [--edge-length-mm H] ...`` and
+"""``python -m fem report [--cad DIR] --out DIR [--material NAME] [--edge-length-mm H] ...``,
+``python -m fem sweep --grid GRID.toml --out DIR [--workers N] [--samples N] [--dask ADDRESS]`` and
 ``python -m fem materials``.
 
 Exit codes: 0 ok; 2 usage; 3 bad input (CAD directory, contract version, ``--out``, a mesh beyond the size
@@ -36,6 +37,50 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .errors import ConfigError
+    from .sweep.run import run_sweep
+
+    if args.ray is not None:
+        raise ConfigError("--ray: this toolkit's distributed engine is Dask distributed; use --dask ADDRESS "
+                          "(or --dask local for a LocalCluster on this machine)")
+    r = run_sweep(args.grid, args.out, workers=args.workers, samples=args.samples, seed=args.seed, dask=args.dask,
+                  yes=args.yes, objective=args.objective, top=args.top, quiet=args.quiet)
+    rows = r["rows"]
+    counts = {s: sum(x["status"] == s for x in rows) for s in ("ok", "infeasible", "failed")}
+    print(f"wrote {args.out}: {len(rows)} points ({counts['ok']} ok, {counts['infeasible']} infeasible, "
+          f"{counts['failed']} failed; {r['ran']} solved now), {r['seconds']:.1f} s"
+          + (f"; best {r['best'][0]['point_id']}" if r["best"] else "; no design meets every constraint"))
+    return 0
+
+
+def _add_sweep(sub) -> None:
+    from .sweep.grid import MAX_POINTS
+    from .sweep.summary import DEFAULT_OBJECTIVE
+
+    sp = sub.add_parser("sweep", help="CAD x FEM over a parameter grid (TOML), resumable, local or on Dask")
+    sp.add_argument("--grid", required=True, help="grid file: [cad.<section>] fields and [fem] options, each a "
+                                                  "list of values or a {min, max} range (see examples/)")
+    add_out(sp, what="sweep directory (new, empty, or an earlier `fem sweep` directory, which is resumed)",
+            overwrite=False)
+    sp.add_argument("--workers", type=bounded_int(1, 256, "--workers"), default=None,
+                    help="local processes (or LocalCluster workers); default: the core count")
+    sp.add_argument("--samples", type=bounded_int(1, MAX_POINTS, "--samples"), default=None,
+                    help="Latin-hypercube draws over the ranges instead of the product of the lists")
+    sp.add_argument("--seed", type=int, default=0, help="seed of the --samples draw")
+    engine = sp.add_mutually_exclusive_group()
+    engine.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (tcp://host:8786) or "
+                                                         "`local` (a LocalCluster here)")
+    engine.add_argument("--ray", metavar="auto|ADDRESS", help=argparse.SUPPRESS)
+    sp.add_argument("--yes", action="store_true", help="run a grid of more than 1000 points")
+    sp.add_argument("--objective", default=DEFAULT_OBJECTIVE,
+                    help="max:<column> or min:<column>; default max:min_gain (the smaller of the two gains)")
+    sp.add_argument("--top", type=bounded_int(0, 100, "--top"), default=0,
+                    help="write the CAD of the K best designs under DIR/top/")
+    add_quiet(sp)
+    sp.set_defaults(func=_cmd_sweep)
+
+
 def _cmd_materials(args: argparse.Namespace) -> int:
     for m in PRESETS.values():
         print(f"{m.name:16s} E = {m.E_MPa:9.4g} MPa  nu = {m.nu:.3f}  -- {m.source}")
@@ -70,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     _add_report(sub)
+    _add_sweep(sub)
     sub.add_parser("materials", help="list material presets with sources").set_defaults(func=_cmd_materials)
     return ap
 

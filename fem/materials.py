@@ -37,12 +37,14 @@ class Material:
         E_MPa: Young's modulus in MPa (N/mm^2), > 0.
         nu: Poisson ratio, -1 < nu < 0.5.
         source: where E and nu come from.
+        density_g_cm3: mass density in g/cm^3 (for the body mass a sweep reports), or None if unknown.
     """
 
     name: str
     E_MPa: float
     nu: float
     source: str = "user supplied"
+    density_g_cm3: float | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.E_MPa, (int, float)) and math.isfinite(self.E_MPa)) or self.E_MPa <= 0:
@@ -72,25 +74,29 @@ class Material:
 
     def with_modulus(self, E_MPa: float) -> Material:
         """The same material with Young's modulus `E_MPa` (MPa)."""
-        return Material(self.name, E_MPa, self.nu, self.source)
+        return Material(self.name, E_MPa, self.nu, self.source, self.density_g_cm3)
 
 
 PRESETS: dict[str, Material] = {
     "ecoflex_00_30": Material(
         "ecoflex_00_30", 0.069, 0.499,
-        "Smooth-On Ecoflex 00-30 technical bulletin, 100% modulus 10 psi; nu assumed 0.499",
+        "Smooth-On Ecoflex 00-30 technical bulletin, 100% modulus 10 psi; nu assumed 0.499; specific gravity 1.07",
+        1.07,
     ),
     "dragon_skin_30": Material(
         "dragon_skin_30", 0.593, 0.499,
-        "Smooth-On Dragon Skin 30 technical bulletin, 100% modulus 86 psi; nu assumed 0.499",
+        "Smooth-On Dragon Skin 30 technical bulletin, 100% modulus 86 psi; nu assumed 0.499; specific gravity 1.08",
+        1.08,
     ),
     "tpu_95a": Material(
         "tpu_95a", 26.0, 0.45,
-        "Ultimaker TPU 95A technical data sheet, tensile modulus 26 MPa; nu assumed 0.45",
+        "Ultimaker TPU 95A technical data sheet, tensile modulus 26 MPa; nu assumed 0.45; density 1.22 g/cm^3",
+        1.22,
     ),
     "pla": Material(
         "pla", 2346.5, 0.36,
-        "Ultimaker PLA technical data sheet, tensile modulus 2346.5 MPa; nu assumed 0.36",
+        "Ultimaker PLA technical data sheet, tensile modulus 2346.5 MPa; nu assumed 0.36; density 1.24 g/cm^3",
+        1.24,
     ),
 }
 

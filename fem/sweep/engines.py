@@ -1,0 +1,89 @@
+"""Where sweep tasks run: a local process pool (default) or a Dask distributed cluster.
+
+Dask distributed was chosen over Ray: it is pure Python on PyPI (``pip install 'tacmamba-toolkit[sweep-cluster]'``),
+its ``LocalCluster`` starts in seconds on a laptop, and the same code talks to a cluster scheduler by address.
+Every task spawns its own mesher child, so Dask workers must be allowed children: start them with
+``DASK_DISTRIBUTED__WORKER__DAEMON=False`` (``--dask local`` sets it).
+
+Each engine calls ``on_result(result)`` in the parent as every task finishes, in completion order.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+
+from tacbase.errors import require_module
+
+from .point import _row, evaluate_task
+
+DASK_INSTALL = "pip install 'dask[distributed]' (or the toolkit's extra: pip install -e '.[sweep-cluster]')"
+
+
+def _worker_died(task: dict, why: str) -> dict:
+    return {"rows": [_row(pid, p, "failed", why) for pid, p in task["points"]], "verification": None}
+
+
+def run_local(tasks: Sequence[dict], workers: int, on_result: Callable[[dict], None]) -> None:
+    """Run `tasks` on `workers` spawned processes. A worker that dies fails the tasks it was running only;
+    the pool is rebuilt for the rest."""
+    pending = list(tasks)
+    while pending:
+        broken = False
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+        try:
+            futures = {}
+            queue = list(pending)
+            # keep at most `workers` tasks in flight, so a dying worker can only take those with it
+            while queue or futures:
+                while queue and len(futures) < workers:
+                    t = queue.pop(0)
+                    futures[ex.submit(evaluate_task, t)] = t
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for f in done:
+                    t = futures.pop(f)
+                    try:
+                        on_result(f.result())
+                    except BrokenProcessPool:
+                        broken = True
+                        on_result(_worker_died(t, "worker process died (killed or crashed) while solving"))
+                    pending.remove(t)
+                if broken:
+                    for t in futures.values():  # in flight with the dead worker: fail them too
+                        on_result(_worker_died(t, "worker process died (killed or crashed) while solving"))
+                        pending.remove(t)
+                    break
+        finally:
+            ex.shutdown(wait=not broken, cancel_futures=True)
+
+
+def run_dask(tasks: Sequence[dict], address: str, workers: int, on_result: Callable[[dict], None]) -> None:
+    """Run `tasks` on a Dask cluster at `address` (``local``: a LocalCluster of `workers` processes here)."""
+    require_module("distributed", DASK_INSTALL)
+    import dask
+    from distributed import Client, LocalCluster, as_completed
+    from distributed.scheduler import KilledWorker
+
+    cluster = None
+    with dask.config.set({"distributed.worker.daemon": False}):
+        if address == "local":
+            os.environ.setdefault("DASK_DISTRIBUTED__WORKER__DAEMON", "False")
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            client = Client(cluster)
+        else:
+            client = Client(address)
+        try:
+            futures = {client.submit(evaluate_task, t, pure=False): t for t in tasks}
+            for f in as_completed(futures):
+                t = futures[f]
+                try:
+                    on_result(f.result())
+                except KilledWorker as exc:  # the worker died; any other exception is a bug and propagates
+                    on_result(_worker_died(t, f"dask worker died while solving: {exc}"))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
