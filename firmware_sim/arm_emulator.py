@@ -37,6 +37,7 @@ RAM_SIZE = 192 * 1024
 STOP_ADDR = 0x0000F000          # LR target: a mapped, never-executed page marks "call returned"
 ENTRY_MAGIC = 0x544D4657
 ENTRY_VERSION = 2
+ENTRY_SEARCH_BYTES = 4096      # a board image's vector table (98 words on the STM32F405) comes before the table
 STACK_PAINT = 0xA5
 # Guard against a runaway kernel. A wall-clock timeout rather than unicorn's instruction `count`:
 # `count` makes unicorn hook every instruction, which slowed a tick ~10x.
@@ -154,13 +155,20 @@ class CortexMEmulator:
 
     @staticmethod
     def _read_entry(image: bytes) -> EntryTable:
+        """The entry table: at flash offset 0 (the harness image), or, in a board image, after its vector table
+        (the first word-aligned ENTRY_MAGIC within ENTRY_SEARCH_BYTES)."""
         if len(image) < 44:
             raise FirmwareSimError("kernel binary is shorter than its entry table")
-        words = struct.unpack_from("<11I", image, 0)
-        magic, version = words[:2]
-        if magic != ENTRY_MAGIC or version != ENTRY_VERSION:
-            raise FirmwareSimError(f"kernel binary has no firmware entry table (magic {magic:#x}, version {version})")
-        return EntryTable(*words[2:])
+        magic_bytes = struct.pack("<I", ENTRY_MAGIC)
+        for off in range(0, min(len(image) - 43, ENTRY_SEARCH_BYTES), 4):
+            if image[off:off + 4] != magic_bytes:
+                continue
+            words = struct.unpack_from("<11I", image, off)
+            if words[1] != ENTRY_VERSION:
+                raise FirmwareSimError(f"kernel binary's entry table has version {words[1]}, expected {ENTRY_VERSION}")
+            return EntryTable(*words[2:])
+        magic, version = struct.unpack_from("<2I", image, 0)
+        raise FirmwareSimError(f"kernel binary has no firmware entry table (magic {magic:#x}, version {version})")
 
     def _install_native_hook(self, lib) -> None:
         from unicorn.unicorn_py3.unicorn import uclib

@@ -7,7 +7,7 @@
 Makefile, stm32f405.ld      the build; 1 MB flash, 128 KB SRAM + 64 KB CCM (stack)
 include/stm32f405_regs.h    the registers used, written by hand from RM0090 (documented there)
 include/board_config.h      generated: clocks, baud, the ADC's integer scaling, the wire requantisation, counters
-src/startup.c               vector table, reset (copy .data, zero .bss, FPU on)
+src/startup.c               vector table, reset (copy .data, zero .bss, FPU on), the emulator's entry table
 src/clock.c                 HSI -> PLL 168 MHz, SysTick at 100 Hz
 src/uart.c                  USART1 (PA9 TX, PA10 RX): interrupt-driven RX and TX rings
 src/adc.c                   ADC1 channel 0 (PA0), the real board's force input
@@ -17,9 +17,10 @@ tacwire/                    the tacwire frame codec in C (tacwire/c)
 README.md, project.json     flashing and pins; what was generated from which image
 ==========================  ===================================================================================
 
-The kernel sources and compiler flags are the ones `firmware_sim run` counts on the emulated core (unicorn); the
-two binaries differ in what surrounds the kernel: the board ELF starts with the vector table and adds the startup,
-drivers and loop, the unicorn image starts with an entry table the harness calls (c_runtime/fw_runtime.c).
+One binary, two uses: the board image carries, right after its vector table, the same entry table as the
+emulator harness's image (c_runtime/fw_runtime.c), so `firmware_sim.arm_emulator.CortexMEmulator` runs fw_tick()
+of ``build/firmware.bin`` itself -- the file QEMU boots and a board is flashed with -- and counts its instructions
+(`hil` reports them; they equal the harness image's counts, the kernel code and flags being the same).
 """
 
 from __future__ import annotations
@@ -194,3 +195,22 @@ def elf_sizes(elf: Path) -> dict:
     out = subprocess.run([ARM_SIZE, str(elf)], capture_output=True, text=True, check=True).stdout.splitlines()
     text, data, bss = (int(v) for v in out[1].split()[:3])
     return {"text": text, "data": data, "bss": bss}
+
+
+def count_instructions(binary: Path, input_q12, expected_wire=None, to_wire=None, cpu: str = "cortex-m4") -> dict:
+    """Run fw_tick() of the board `binary` on the emulated core over `input_q12` (T, C) Q12 newtons: instructions
+    per tick (max, mean) and, given `expected_wire` (T, n_out) int16 and the kernel's `to_wire`, bit-exactness."""
+    import numpy as np
+
+    from .arm_emulator import CortexMEmulator
+
+    emu = CortexMEmulator(Path(binary).read_bytes(), cpu)
+    counts, exact = [], True
+    for k, row in enumerate(np.asarray(input_q12)):
+        _, out, c = emu.tick(row)
+        counts.append(c.instructions)
+        if expected_wire is not None:
+            exact &= bool(np.array_equal(to_wire(out), expected_wire[k]))
+    return {"binary": str(binary), "cpu": cpu, "ticks": len(counts), "instructions_per_tick_max": int(max(counts)),
+            "instructions_per_tick_mean": float(np.mean(counts)), "stack_bytes": emu.stack_bytes_used(),
+            "bit_exact_vs_reference": exact if expected_wire is not None else None}

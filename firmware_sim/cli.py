@@ -252,7 +252,8 @@ def cmd_hil(args) -> int:
     force = recording_force(args.recording, n_ch, args.ticks)
     adc = _adc_config(args)
     codes = np.stack([adc.sample(force.force_N[:, c]) for c in range(n_ch)], axis=1)
-    expected = expected_wire_states(image, adc.to_q12(codes))
+    xq = adc.to_q12(codes)
+    expected = expected_wire_states(image, xq)
     time_limit = args.time_limit if args.time_limit else 60.0 + 3.0 * force.ticks / 100.0
     cfg = ProjectConfig(baud=args.baud, adc=adc)
     with staged_output_dir(out, "firmware_sim hil", overwrite=args.overwrite, inputs=inputs) as stage:
@@ -261,6 +262,8 @@ def cmd_hil(args) -> int:
         with QemuBoard(stage / "project" / "build" / "firmware.elf", board.qemu_machine) as qemu:
             hil = replay(qemu, codes, cfg.baud, time_limit)
         report = compare(hil, expected)
+        report["unicorn_on_same_binary"] = _count_on_board_binary(stage / "project" / "build" / "firmware.bin",
+                                                                  image, xq, expected)
         report.update(board=board.name, qemu_machine=board.qemu_machine, input=force.description,
                       image=str(args.image), overrun_policy=args.policy, wall_s=round(hil.wall_s, 3),
                       firmware_sizes_bytes=sizes, device_counters=hil.device_counters,
@@ -279,6 +282,18 @@ def cmd_hil(args) -> int:
               f"{report['frames_lost']} frames lost", file=sys.stderr)
         return 1
     return 0
+
+
+def _count_on_board_binary(binary: Path, image, xq, expected, ticks: int = 100) -> dict | None:
+    """Instruction counts of the first `ticks` ticks of the very binary QEMU booted, on the emulated core."""
+    from .arm_emulator import have_unicorn
+    from .board_project import count_instructions
+    from .tick_kernels import ReferenceTickKernel
+
+    if not have_unicorn():
+        return None
+    n = min(ticks, len(xq))
+    return count_instructions(binary, xq[:n], expected[:n], ReferenceTickKernel(image).to_wire)
 
 
 def _adc_config(args):

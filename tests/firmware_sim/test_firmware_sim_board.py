@@ -81,6 +81,8 @@ def test_hil_replay_is_bit_exact_on_every_tick(tiny_path, tmp_path):
     dev = report["device_counters"]
     assert dev["state_frames_sent"] == 150 and dev["rx_crc_errors"] == 0 and dev["samples_dropped"] == 0
     assert report["firmware_sizes_bytes"]["text"] > 0
+    uni = report["unicorn_on_same_binary"]
+    assert uni["bit_exact_vs_reference"] is True and uni["instructions_per_tick_max"] > 0
     # uart_tx.bin holds every byte the board sent: the state frames (and the counters answers), readable as tacwire
     frames = FrameDecoder(accept=(StateFrame, CountersFrame)).feed((out / "uart_tx.bin").read_bytes())
     states = [f for f in frames if isinstance(f, StateFrame)]
@@ -163,3 +165,18 @@ def test_a_board_that_never_answers_is_a_named_error_and_qemu_is_stopped(tiny_im
         with pytest.raises(FirmwareSimError, match="did not answer REPORT_COUNTERS|the firmware crashed"):
             replay(board, np.zeros((5, 1), np.int32), 921600, time_limit_s=3.0)
     assert board.proc is None
+
+
+@pytest.mark.needs_arm
+def test_the_board_binary_is_the_one_unicorn_counts(tiny_image, tiny_board_elf):
+    from firmware_sim.board_project import count_instructions
+    from firmware_sim.mcu_profiles import get_profile
+    from firmware_sim.tick_kernels import EmulatedTickKernel
+
+    xq = (np.arange(6) * 3000)[:, None]
+    board = count_instructions(tiny_board_elf.with_suffix(".bin"), xq)
+    harness = EmulatedTickKernel(tiny_image, get_profile("cortex-m4f-168"))
+    harness.reset()
+    counts = [harness.tick(int(x)).instructions for x in xq[:, 0]]
+    # the same kernel code and flags: the same instructions per tick as the harness image firmware_sim run counts
+    assert board["instructions_per_tick_max"] == max(counts) and harness.bit_exact is True

@@ -11,7 +11,7 @@ ENTRY(Reset_Handler)
 _estack = ORIGIN(RAM) + LENGTH(RAM);
 SECTIONS
 {
-  .isr_vector : { KEEP(*(.isr_vector)) } > FLASH
+  .isr_vector : { KEEP(*(.isr_vector)) KEEP(*(.fw_entry)) } > FLASH
   .text : {
     *(.text*)
     *(.rodata*)

@@ -58,3 +58,31 @@ __attribute__((section(".isr_vector"), used)) const vector_t vector_table[16 + N
     [15] = SysTick_Handler,
     [16 + USART1_IRQN] = USART1_IRQHandler,
 };
+
+/* The same entry table as the emulator harness's (firmware_sim/c_runtime/fw_runtime.c), right after the vector
+ * table, so that firmware_sim's unicorn harness can call fw_tick() in this very binary and count its instructions:
+ * one ELF for the board, QEMU and the instruction counts. The harness's reset only initialises memory (it must
+ * return, unlike Reset_Handler). */
+#include "fw_kernel.h"
+
+static void harness_reset(void) {
+    uint32_t *src = &_sidata;
+    for (uint32_t *dst = &_sdata; dst < &_edata;) *dst++ = *src++;
+    for (uint32_t *dst = &_sbss; dst < &_ebss;) *dst++ = 0u;
+}
+
+typedef struct {
+    uint32_t magic, version;
+    void (*reset)(void);
+    void (*init)(void);
+    int32_t (*tick)(void);
+    const int16_t *out;
+    uint32_t n_out, state_bytes;
+    const uint32_t *ram_end;
+    int32_t *in;
+    uint32_t n_in;
+} fw_entry_t;
+
+__attribute__((section(".fw_entry"), used)) const fw_entry_t fw_entry = {
+    0x544D4657u, 2u, harness_reset, fw_init, fw_tick, fw_out, FW_N_OUT, FW_STATE_BYTES, &_ebss, fw_in, FW_N_IN,
+};
