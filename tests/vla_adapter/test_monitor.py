@@ -110,6 +110,7 @@ def test_host_readout_matches_the_full_sequence_forward(recording, checkpoint, t
     s = state.status()
     assert s["seq"] == 249 and s["frames"] == 250 and s["has_readout"]
     assert s["pred_count"] == int(offline[249])
+    assert np.unique(offline).size > 1   # the count moves, so matching it tick by tick means something
     np.testing.assert_array_equal(state.delta(0)["count"], offline)
     # the record button writes exactly the force the host received
     saved = state.save()
