@@ -27,7 +27,12 @@ from stage2.markdown_report import render_markdown
 from stage2.plot import plot_report
 from stage2.report import REPORT_NAME, load_earlier_report, merge_rows
 from stage2.training import train_checkpoints
-from tacbase.atomic_output import atomic_write_json, atomic_write_text, refuse_output_onto_inputs
+from tacbase.atomic_output import (
+    atomic_write_json,
+    atomic_write_text,
+    check_writable_dir,
+    refuse_output_onto_inputs,
+)
 from tacbase.progress import progress
 from vla_adapter.demo_features import DemoFeatures, embed_demos
 from vla_adapter.frozen_encoder import load_frozen_encoder
@@ -55,6 +60,7 @@ def run_bench(cfg: BenchConfig, out_dir: Path, *, overwrite: bool = False, quiet
     out_dir = Path(out_dir)
     outputs = [out_dir / n for n in (REPORT_NAME, PLOT_NAME, MARKDOWN_NAME)]
     refuse_output_onto_inputs(outputs, [cfg.checkpoint])
+    check_writable_dir(out_dir)
     earlier = load_earlier_report(out_dir / REPORT_NAME, cfg.episodes, overwrite=overwrite)
     torch.set_num_threads(1)
     task = make_task(cfg.task, cfg.max_steps)

@@ -138,6 +138,21 @@ def verify_manifest(directory) -> list[str]:
     return problems
 
 
+def check_writable_dir(out_dir) -> None:
+    """Refuse, before any work, an output directory that cannot be written: `out_dir`, or the nearest ancestor
+    that exists, must be a writable directory (a long run should not fail only when it saves its results)."""
+    p = Path(out_dir).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        raise OutputError(f"--out {out_dir}: {p} is not a directory")
+    try:  # a real probe: permission bits say nothing for root, nor for /proc or a read-only mount
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except OSError as exc:
+        raise OutputError(f"--out {out_dir}: cannot write in {p} ({exc.strerror or exc})") from None
+
+
 def check_output_dir(out_dir, command: str, *, overwrite: bool = False) -> None:
     """Refuse an output directory holding anything but an earlier run of `command` (that one needs `overwrite`)."""
     out = Path(out_dir)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from tacbase.atomic_output import atomic_write_json, refuse_output_onto_inputs
+from tacbase.atomic_output import atomic_write_json, check_writable_dir, refuse_output_onto_inputs
 from tacwire.pty_device import PtyDevice
 from vla_adapter.device_standin import DeviceLoop, EncoderStepSource, WireReplaySource
 from vla_adapter.errors import VlaAdapterError
@@ -276,6 +276,7 @@ def run_demo(cfg: DemoConfig, out_dir=None, verbose: bool = True) -> dict:
     say = print if verbose else (lambda *a, **k: None)
     if out_dir is not None:
         refuse_output_onto_inputs([Path(out_dir) / SUMMARY_NAME], [cfg.wire_file, cfg.checkpoint])
+        check_writable_dir(out_dir)
     torch.set_num_threads(1)  # two cores shared with the device loop and the link thread
     source, feature_dim, enc_desc = device_source(cfg)
     projector = warm_projector(feature_dim, cfg)

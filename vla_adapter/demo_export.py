@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from sim_tasks import TASK_TEXT, make_task, record_expert_demos
+from tacbase.atomic_output import check_output_dir, check_writable_dir, refuse_output_onto_inputs
 from vla_adapter.demo_features import DemoFeatures, embed_demos
 from vla_adapter.frozen_encoder import load_frozen_encoder
-from vla_adapter.lerobot_export import Episode, ExportConfig, export_lerobot_v3, read_lerobot_v3
+from vla_adapter.lerobot_export import EXPORT_COMMAND, Episode, ExportConfig, export_lerobot_v3, read_lerobot_v3
 
 SENSOR_RATE_HZ = 100
 
@@ -42,13 +43,18 @@ def export_demos(task_name: str, n_episodes: int, out: str | Path, checkpoint: s
                  seed: int = 0, overwrite: bool = False) -> dict:
     """Record `n_episodes` expert demos, write them at `out` and read them back; returns a summary dict
     (root, episodes, frames, fps [Hz], features, encoder)."""
+    inputs = [checkpoint] if checkpoint else []
+    # every refusal the export would make at the end, made before recording and embedding
+    refuse_output_onto_inputs([out], inputs)
+    check_output_dir(out, EXPORT_COMMAND, overwrite=overwrite)
+    check_writable_dir(out)
     task = make_task(task_name)
     encoder, enc_desc = load_frozen_encoder(checkpoint, seed)
     features = embed_demos(record_expert_demos(task, n_episodes, seed), encoder)
     fps = int(round(SENSOR_RATE_HZ / task.cfg.ticks_per_step))
     root = export_lerobot_v3(out, demo_episodes(task_name, features),
                              ExportConfig(fps=fps, robot_type=f"sim_{task_name}"), overwrite=overwrite,
-                             inputs=[checkpoint] if checkpoint else ())
+                             inputs=inputs)
     back = read_lerobot_v3(root)
     if not np.array_equal(back.frames["observation.tactile_state"], features.h):
         raise RuntimeError(f"{root}: observation.tactile_state read back differs from what was written")

@@ -83,6 +83,12 @@ def test_malformed_earlier_report_is_a_named_error_before_training(tmp_path, mon
     assert (tmp_path / "stage2.json").read_text() == text  # the earlier report is left as it was
 
 
+def test_unwritable_out_is_refused_before_training(monkeypatch, capsys):
+    _no_training(monkeypatch)
+    assert main([*TINY, "--out", "/proc/no/such/dir"]) == 3
+    assert capsys.readouterr().err.startswith("error: --out /proc/no/such/dir: cannot write in /proc")
+
+
 def test_merge_replaces_only_the_tasks_rows(tmp_path):
     row = {"variant": "vision_only", "train_steps": 5, "global_success": 0.5, "atomic_success": 0.5}
     path = tmp_path / "stage2.json"

@@ -91,6 +91,11 @@ def test_demo_refuses_to_write_over_its_input(tmp_path):
     assert wire.read_bytes() == b"\x00"
 
 
+def test_demo_refuses_an_unwritable_out_before_running(capsys):
+    assert main(["demo", "--out", "/proc/no/such/dir"]) == 3
+    assert capsys.readouterr().err.startswith("error: --out /proc/no/such/dir: cannot write in /proc")
+
+
 def test_stage2_bench_names_its_new_command(capsys):
     assert main(["stage2-bench", "--task", "fries", "--steps", "100"]) == 2
     err = capsys.readouterr().err
