@@ -196,8 +196,10 @@ def test_budget_exits_1_when_the_image_does_not_fit_a_required_profile(image_pat
 def test_budget_model_fallback_writes_report_with_out_and_report_alias(tmp_path, capsys):
     out = tmp_path / "b"
     assert main(["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator", "--quiet", "--out", str(out)]) == 0
+    from firmware_sim.mcu_profiles import PROFILES
+
     text = (out / "firmware_budget.md").read_text()
-    assert "cortex-m4f-168" in text and "| model |" in text
+    assert all(f"| {p} | 8 | 1 |" in text for p in PROFILES)
     data = json.loads((out / "firmware_budget.json").read_text())
     assert len(data["rows"]) == 4 and all(r["source"] == "model" for r in data["rows"])
     again = ["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator", "--quiet", "--out", str(out)]
