@@ -28,6 +28,7 @@ from vla_adapter.device_standin import DeviceLoop, EncoderStepSource, WireReplay
 from vla_adapter.errors import VlaAdapterError
 from vla_adapter.frozen_encoder import load_frozen_encoder
 from vla_adapter.mailbox import MailboxConfig, StateMailbox
+from vla_adapter.openpi_observations import droid_observation
 from vla_adapter.policy_server_standin import PolicyServerStandIn, TactileEchoPolicy
 from vla_adapter.projector import ProjectorConfig, TactileProjector
 from vla_adapter.serial_link import LinkConfig, SerialLink
@@ -36,6 +37,7 @@ from vla_adapter.tactile_policy import TactilePolicyClient
 
 MAX_POLICY_STEPS = 10_000  # a demo of ~3 h at 1 Hz; the consumer log and the link's timing log grow with it
 SUMMARY_NAME = "closed_loop.json"
+PROMPT = "press the buttons: blue, pink, purple"
 
 
 @dataclass(frozen=True)
@@ -81,16 +83,6 @@ class DemoConfig:
     def ticks_per_policy_step(self) -> int:
         """Device ticks in one consumer period (100 at 1 Hz over a 100 Hz device)."""
         return int(round(self.consumer_period_s * self.device_rate_hz))
-
-
-# The DROID-style request openpi's example clients send; the demo's policy stand-in only echoes it.
-def _droid_observation() -> dict:
-    return {
-        "observation/exterior_image_1_left": np.zeros((224, 224, 3), np.uint8),
-        "observation/joint_position": np.zeros(7, np.float32),
-        "observation/gripper_position": np.zeros(1, np.float32),
-        "prompt": "press the buttons: blue, pink, purple",
-    }
 
 
 def _button_force(seed: int, length_ticks: int) -> np.ndarray:
@@ -185,7 +177,7 @@ def run_loop(cfg: DemoConfig, source, feature_dim: int, projector: TactileProjec
              say: Callable[[str], None]) -> _Run:
     """Start device loop, link, policy server and client over a fresh pty; run the policy steps; stop all."""
     mailbox = StateMailbox(MailboxConfig(staleness_limit_s=cfg.staleness_limit_s))
-    obs = _droid_observation()
+    obs = droid_observation(PROMPT)
     with tempfile.TemporaryDirectory(prefix="tacwire-demo-") as tmp:
         port_path = Path(tmp) / "ttyACM0"
         device = PtyDevice(link_path=port_path)
