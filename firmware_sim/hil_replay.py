@@ -229,3 +229,69 @@ def compare(run: HilRun, expected: np.ndarray) -> dict:
             "bit_exact_ticks": len(exact), "mismatched_ticks": len(bad),
             "first_mismatched_tick": bad[0] if bad else None,
             "crc_errors": int(run.decoder_counters.get("crc_errors", 0))}
+
+
+class BoardDevice:
+    """The emulated board as a live device for a host program (the closed-loop demo's `--device qemu`).
+
+    Boots `elf` (a replay-input build of board_project) in QEMU and waits until it answers. `port` is then the pty
+    the host opens with pyserial, as it would open /dev/ttyACM0, to read the board's state frames; `feed(force_N)`
+    sends one 100 Hz sample, (C,) newtons converted by `adc` without noise, as a raw-sample frame through a
+    write-only handle, so the feeder never takes bytes the host should read. QEMU stops when the context ends.
+    """
+
+    def __init__(self, elf: Path, machine: str, adc, baud: int = 921_600):
+        self.board = QemuBoard(elf, machine)
+        self.adc = adc
+        self.baud = baud
+        self.port: str | None = None
+        self.samples_sent = 0
+        self._w: int | None = None
+
+    def __enter__(self) -> BoardDevice:
+        import tty
+
+        import serial
+
+        from tacwire import Command, CommandFrame, CountersFrame, FrameDecoder, encode_frame
+
+        self.board.__enter__()
+        try:
+            port = serial.Serial(self.board.pty, self.baud, timeout=0.05)
+            try:
+                dec = FrameDecoder(accept=(CountersFrame,))
+                for i in range(int(BOOT_TIMEOUT_S / 0.05)):
+                    if i % 5 == 0:
+                        port.write(encode_frame(CommandFrame(0, Command.REPORT_COUNTERS)))
+                    if dec.feed(port.read(4096)):
+                        break
+                else:
+                    raise FirmwareSimError(f"the board did not answer REPORT_COUNTERS within {BOOT_TIMEOUT_S:g} s")
+            finally:
+                port.close()
+            self._w = os.open(self.board.pty, os.O_WRONLY | os.O_NOCTTY)
+            tty.setraw(self._w)       # no newline translation of the frames we write
+            self.port = self.board.pty
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def feed(self, force_N) -> None:
+        """Send one tick's force, (C,) newtons, stamped samples_sent x 10 ms."""
+        from tacwire import RawSampleFrame, encode_frame
+
+        f = np.atleast_1d(np.asarray(force_N, dtype=np.float64))
+        codes = np.clip(np.rint((f - self.adc.min_N) / self.adc.lsb_N), 0, self.adc.full_scale_code).astype(np.int32)
+        k = self.samples_sent
+        os.write(self._w, encode_frame(RawSampleFrame(k % (1 << 32), k * TICK_US, codes)))
+        self.samples_sent += 1
+
+    def close(self) -> None:
+        if self._w is not None:
+            os.close(self._w)
+            self._w = None
+        self.board.close()
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -180,3 +180,31 @@ def test_the_board_binary_is_the_one_unicorn_counts(tiny_image, tiny_board_elf):
     counts = [harness.tick(int(x)).instructions for x in xq[:, 0]]
     # the same kernel code and flags: the same instructions per tick as the harness image firmware_sim run counts
     assert board["instructions_per_tick_max"] == max(counts) and harness.bit_exact is True
+
+
+@pytest.mark.needs_arm
+@pytest.mark.needs_qemu
+def test_board_device_feeds_force_and_a_host_reads_the_states(tiny_image, tiny_board_elf):
+    import serial
+
+    from firmware_sim.adc_model import ADCConfig
+    from firmware_sim.hil_replay import BoardDevice, expected_wire_states
+
+    adc = ADCConfig(noise_lsb_rms=0.0)
+    force = np.linspace(0.0, 6.0, 20)
+    with BoardDevice(tiny_board_elf, "netduinoplus2", adc) as dev:
+        host = serial.Serial(dev.port, 921600, timeout=0.05)
+        try:
+            for f in force:
+                dev.feed([f])
+            dec = FrameDecoder()
+            frames = []
+            for _ in range(400):                     # until all 20 arrived; the bound only ends a broken run
+                frames += dec.feed(host.read(4096))
+                if len(frames) >= 20:
+                    break
+        finally:
+            host.close()
+    expected = expected_wire_states(tiny_image, adc.to_q12(adc.sample(force))[:, None])
+    assert [f.device_time_us for f in frames] == [10_000 * k for k in range(20)]
+    assert all(f.payload.tobytes() == expected[k].tobytes() for k, f in enumerate(frames))
