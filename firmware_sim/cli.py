@@ -243,13 +243,13 @@ def cmd_hil(args) -> int:
     from .hil_replay import QemuBoard, compare, expected_wire_states, replay, require_qemu
 
     board = get_board(args.board)
-    require_qemu()
     out = Path(args.out)
     inputs = [args.image, args.recording]
     refuse_output_onto_inputs([out], inputs)
     image = _read_image(args.image)
     n_ch = int(image.config["n_channels"])
-    force = recording_force(args.recording, n_ch, args.ticks)
+    force = recording_force(args.recording, n_ch, args.ticks, resample_to_tick=False)
+    require_qemu()
     adc = _adc_config(args)
     codes = np.stack([adc.sample(force.force_N[:, c]) for c in range(n_ch)], axis=1)
     xq = adc.to_q12(codes)

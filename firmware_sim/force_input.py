@@ -57,12 +57,13 @@ def generated_force(n_channels: int, ticks: int | None = None, seed: int = 0) ->
     return ForceStream(force, f"generated button episode (seed {seed}, true contact force before the ADC)")
 
 
-def recording_force(path: str | Path, n_channels: int, ticks: int | None = None) -> ForceStream:
+def recording_force(path: str | Path, n_channels: int, ticks: int | None = None,
+                    resample_to_tick: bool = True) -> ForceStream:
     """The recording at `path` as (T, n_channels) newtons at 100 Hz (first `ticks` ticks when given).
 
     Raises FirmwareSimError when the file's channel count differs from `n_channels` or its length in 100 Hz ticks
-    exceeds MAX_TICKS (pass `ticks` to use the beginning of a longer recording); tactile_data's own errors name
-    malformed files.
+    exceeds MAX_TICKS (pass `ticks` to use the beginning of a longer recording), and, with `resample_to_tick`
+    False, when it was not recorded at 100 Hz; tactile_data's own errors name malformed files.
     """
     from tactile_data.recordings import load_recording, resample
 
@@ -82,6 +83,10 @@ def recording_force(path: str | Path, n_channels: int, ticks: int | None = None)
     if span_ticks > MAX_TICKS:
         raise FirmwareSimError(f"{path}: spans {span_ticks} ticks at 100 Hz ({rec.t_s[-1] - t0:.6g} s), more than the "
                                f"limit of {MAX_TICKS}; pass --ticks N to run its beginning")
+    if abs(rec.sample_rate_hz - TICK_RATE_HZ) > 1e-6 and not resample_to_tick:
+        raise FirmwareSimError(f"{path}: recorded at {rec.sample_rate_hz:g} Hz; the board takes one sample per "
+                               "100 Hz tick as recorded (resample it to 100 Hz first, e.g. with firmware_sim run's "
+                               "input path or tactile_data.recordings.resample)")
     if abs(rec.sample_rate_hz - TICK_RATE_HZ) > 1e-6:
         rate = rec.sample_rate_hz
         rec = resample(rec, TICK_RATE_HZ)

@@ -54,9 +54,13 @@ def test_project_refuses_an_unknown_board(tiny_path, tmp_path, capsys):
 
 def test_hil_refuses_bad_input_before_starting_qemu(tiny_path, tmp_path, capsys, monkeypatch):
     two = _recording(tmp_path / "two.npz", 50, channels=2)
-    assert main(["hil", "--image", str(tiny_path), "--recording", str(two), "--out", str(tmp_path / "h")]) in (3,)
-    err = capsys.readouterr().err
-    assert ("2 force channel(s)" in err) or ("qemu-system-arm" in err)
+    assert main(["hil", "--image", str(tiny_path), "--recording", str(two), "--out", str(tmp_path / "h")]) == 3
+    assert "2 force channel(s)" in capsys.readouterr().err
+    t = np.arange(50) / 50.0
+    slow = tmp_path / "rate50.npz"
+    np.savez(slow, t_s=t, force_N=np.zeros(50), sample_rate_hz=np.float64(50.0))
+    assert main(["hil", "--image", str(tiny_path), "--recording", str(slow), "--out", str(tmp_path / "h")]) == 3
+    assert "recorded at 50 Hz" in capsys.readouterr().err
     import firmware_sim.hil_replay as hil
 
     monkeypatch.setattr(hil, "QEMU", "qemu-system-arm-not-installed")
