@@ -1,8 +1,8 @@
 """`python -m tacmamba <command>`: the encoder's command line.
 
 Each command lives in its own module, which registers it through ``add_parser(subparsers)``: ``info`` and
-``demo`` (encoder_cli), ``data`` (data_cli), ``train`` (training_cli), ``eval`` (eval_cli) and
-``bench-accuracy`` (accuracy_benchmark). Stage 2 has its own package and command line, ``python -m stage2``.
+``demo`` (encoder_cli), ``data`` (data_cli), ``train`` (training_cli), ``eval`` (eval_cli), ``embed`` (embed_cli)
+and ``bench-accuracy`` (accuracy_benchmark). Stage 2 has its own package and command line, ``python -m stage2``.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import sys
 from tacbase.cli_runner import run
 from tacbase.errors import EXIT_USAGE
 
-from . import accuracy_benchmark, data_cli, encoder_cli, eval_cli, training_cli
+from . import accuracy_benchmark, data_cli, embed_cli, encoder_cli, eval_cli, training_cli
 
-COMMAND_MODULES = (encoder_cli, data_cli, training_cli, eval_cli, accuracy_benchmark)
+COMMAND_MODULES = (encoder_cli, data_cli, training_cli, eval_cli, embed_cli, accuracy_benchmark)
 
 
 def cmd_stage2_moved(args) -> int:

@@ -1,15 +1,22 @@
 """``python -m tacmamba data check FILE`` and ``data generate``.
 
 ``check`` validates a recording (the one validation layer, :mod:`tactile_data.recordings`) and prints its
-summary; ``generate`` writes a synthetic episode as a recording (NPZ with ``label_*`` arrays, or CSV).
+summary, or validates every recording of a folder (a dataset, :mod:`tactile_data.recording_folder`) and prints one
+table, exiting 3 and naming each bad file when any is refused; ``generate`` writes a synthetic episode as a
+recording (NPZ with ``label_*`` arrays, or CSV).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from tacbase.atomic_output import refuse_output_onto_inputs
-from tacbase.cli_runner import bounded_int
+from tacbase.cli_runner import bounded_int, one_line
+from tacbase.markdown_table import markdown_table
+from tactile_data.errors import TactileDataError
+from tactile_data.recording_folder import FOLDER_TABLE_HEADERS, folder_table_rows, load_folder
 from tactile_data.recordings import from_arrays, load_recording, save_recording
 from tactile_data.task_generators import MAX_EPISODE_TICKS, TASKS, GeneratorConfig, generate_episode
 
@@ -19,8 +26,8 @@ from .eval_cli import add_recording_policies
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("data", help="validate recordings / generate synthetic tactile episodes")
     sub = p.add_subparsers(dest="data_cmd", required=True)
-    c = sub.add_parser("check", help="validate a CSV/NPZ recording and print its summary")
-    c.add_argument("file")
+    c = sub.add_parser("check", help="validate a CSV/NPZ recording (or a folder of them) and print a summary")
+    c.add_argument("file", help="a .csv / .npz recording, or a folder of them")
     add_recording_policies(c)
     c.set_defaults(func=cmd_check)
     g = sub.add_parser("generate", help="write a synthetic episode as a recording")
@@ -33,6 +40,8 @@ def add_parser(subparsers) -> None:
 
 
 def cmd_check(args) -> int:
+    if Path(args.file).is_dir():
+        return check_folder(args)
     rec = load_recording(args.file, nan_policy=args.nan_policy, timing_policy=args.timing_policy)
     s = rec.summary()
     print(f"file: {s['file']}")
@@ -43,6 +52,20 @@ def cmd_check(args) -> int:
     print(f"channels: {s['channels']}  force range: [{lo:.4g}, {hi:.4g}] N")
     print(f"masked samples: {s['masked_samples']}  gaps: {s['gaps']}  labels: {', '.join(s['labels']) or '-'}")
     print("ok")
+    return 0
+
+
+def check_folder(args) -> int:
+    entries = load_folder(args.file, nan_policy=args.nan_policy, timing_policy=args.timing_policy)
+    print(markdown_table(FOLDER_TABLE_HEADERS, folder_table_rows(entries), ["l", "l"] + ["r"] * 8), end="")
+    bad = [e for e in entries if e.error is not None]
+    for e in bad:
+        print(f"bad: {one_line(e.error)}")
+    if bad:
+        raise TactileDataError(f"{args.file}: {len(bad)} of {len(entries)} recordings refused: "
+                               + ", ".join(e.path.name for e in bad))
+    labelled = sum("label_count" in e.recording.labels for e in entries)
+    print(f"ok: {len(entries)} recordings, {labelled} labelled")
     return 0
 
 

@@ -36,8 +36,7 @@ def add_recording_policies(parser) -> None:
 
 
 def run_eval(args) -> int:
-    import torch
-
+    from .recording_inference import run_on_recording
     from .training_checkpoint import load_training
 
     refuse_output_onto_inputs([args.predictions], [args.data, args.checkpoint])
@@ -45,10 +44,8 @@ def run_eval(args) -> int:
     rec = load_ticks(args.data, enc.config.sample_rate_hz, enc.config.n_channels, nan_policy=args.nan_policy,
                      timing_policy=args.timing_policy,
                      on_resample=lambda msg: print(f"[eval] {msg}", file=sys.stderr))
-    with torch.no_grad():
-        lc, lp = head(enc(torch.as_tensor(rec.force_N[None])))
-    pred_count = lc[0].argmax(-1).numpy().astype(np.int64)
-    pred_phase = lp[0].argmax(-1).numpy().astype(np.int64)
+    out = run_on_recording(enc, rec.force_N, head, keep_features=False)
+    pred_count, pred_phase = out.pred_count, out.pred_phase
     if args.predictions:
         p = Path(args.predictions)
         atomic_write_with(p, lambda fh: np.savez(fh, pred_count=pred_count, pred_phase=pred_phase,
