@@ -91,3 +91,18 @@ def test_data_check_folder_table_and_bad_files(folder, tmp_path, capsys):
     empty.mkdir()
     assert main(["data", "check", str(empty)]) == 3
     assert "no recordings" in capsys.readouterr().err
+
+
+def test_eval_folder_prints_per_file_and_overall_accuracy(folder, trained_ckpt, tmp_path, capsys):
+    assert main(["eval", "--checkpoint", str(trained_ckpt), "--data", str(folder)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    per_file = [ln for ln in lines if ln.startswith("[eval] ep")]
+    assert len(per_file) == 2 and all(", accuracy " in ln for ln in per_file)
+    assert any(ln.startswith("[eval] unlabelled.npz: 450 ticks") for ln in lines)
+    # overall = valid labelled ticks pooled over the two labelled recordings of equal length
+    accs = [float(ln.rsplit(" ", 1)[1]) for ln in per_file]
+    assert lines[-1].startswith("accuracy=") and float(lines[-1].split("=")[1]) == pytest.approx(np.mean(accs),
+                                                                                              abs=1e-4)
+    assert main(["eval", "--checkpoint", str(trained_ckpt), "--data", str(folder),
+                 "--predictions", str(tmp_path / "p.npz")]) == 3
+    assert "use `python -m tacmamba embed" in capsys.readouterr().err
