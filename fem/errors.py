@@ -45,3 +45,10 @@ class MesherTimeoutError(MesherError):
 
 class SolverError(FemError):
     """The linear solve or the contact active set did not converge, or a result is not finite."""
+
+
+class SensorLiftOffError(SolverError):
+    """Under unilateral contact the load lifts the whole sensor face off the sensor: the sensor reads nothing.
+
+    A property of the design and load (a sweep records it as infeasible), not a numerical failure.
+    """

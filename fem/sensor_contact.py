@@ -23,7 +23,7 @@ import numpy as np
 from skfem import BilinearForm, ElementTetP1, FacetBasis, asm
 
 from .elastic_model import ElasticModel, Solution
-from .errors import ConfigError, PatchError, SolverError
+from .errors import ConfigError, PatchError, SensorLiftOffError, SolverError
 from .sensor_pressure import SensorFace
 
 CONTACT_MODES = ("bonded", "unilateral")
@@ -129,7 +129,7 @@ class SensorContact:
         else:
             raise SolverError(f"unilateral sensor contact did not settle in {max_iter} active-set iterations")
         if not active.any():
-            raise SolverError("unilateral contact released the whole sensor face: the load lifts the body "
+            raise SensorLiftOffError("unilateral contact released the whole sensor face: the load lifts the body "
                               "off the sensor, so the sensor carries nothing")
         x = x0 - self._W @ lam
         f = np.zeros_like(x)

@@ -56,8 +56,10 @@ def run_local(tasks: Sequence[dict], workers: int, on_result: Callable[[dict], N
                         on_result(_worker_died(t, "worker process died (killed or crashed) while solving"))
                         pending.remove(t)
                     break
-        finally:
-            ex.shutdown(wait=not broken, cancel_futures=True)
+        except BaseException:  # Ctrl-C or a bug: do not wait for running tasks; finished rows are stored
+            ex.shutdown(wait=False, cancel_futures=True)
+            raise
+        ex.shutdown(wait=not broken, cancel_futures=True)
 
 
 def run_dask(tasks: Sequence[dict], address: str, workers: int, on_result: Callable[[dict], None]) -> None:

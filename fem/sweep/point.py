@@ -3,8 +3,8 @@
 Runs in a worker process (local pool or Dask). The CAD is built and checked once, written through the
 CAD->FEM contract files and read back, meshed once in a killable child (hard time limit), and solved for the
 fingertip and fingerpad loads with unilateral sensor contact for every material of the task. A design the CAD
-refuses is ``infeasible`` with its reason; a mesher or solver problem is ``failed`` with its message; neither
-stops the sweep.
+refuses, or one whose load lifts the column off the sensor, is ``infeasible`` with its reason; a mesher or solver
+problem is ``failed`` with its message; neither stops the sweep.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from fingertip_cad import FingertipDesign, build
 from fingertip_cad.build_outputs import write_build
 from fingertip_cad.errors import CadError
 
-from ..errors import FemError
+from ..errors import FemError, SensorLiftOffError
 from ..load_study import LOAD_MODES, StudyConfig, mesh_settings, run_study
 from ..surface_model import load_cad_directory
 from ..tet_mesher import tetrahedralize
@@ -140,6 +140,11 @@ def evaluate_task(task: dict) -> dict:
             values = _results(res, design, body)
             if task.get("verify") and verification is None:
                 verification = _verification(res)
+        except SensorLiftOffError as exc:  # the design's answer, not a numerical failure
+            rows.append(_row(pid, p, "infeasible", f"{type(exc).__name__}: {exc}", cad_s=cad_s, mesh_s=mesh_s,
+                             min_wall_mm=body.min_wall_mm, contact_body_volume_mm3=body.volume_mm3,
+                             seconds=time.perf_counter() - ts + cad_s + mesh_s))
+            continue
         except FemError as exc:
             rows.append(_row(pid, p, "failed", f"{type(exc).__name__}: {exc}", cad_s=cad_s, mesh_s=mesh_s,
                              seconds=time.perf_counter() - ts + cad_s + mesh_s))
