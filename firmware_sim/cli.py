@@ -32,7 +32,7 @@ from .errors import FirmwareSimError
 from .firmware_loop import POLICIES
 from .force_input import MAX_TICKS
 from .mcu_profiles import DEFAULT_PROFILE, PROFILES
-from .state_link import LINKS
+from .state_link import LINKS, STREAMS
 
 RUN_COMMAND = "firmware_sim run"
 # Budget sweep bounds: every config quantizes a fresh encoder and emulates it on three cores, so the sweep's cost
@@ -77,7 +77,8 @@ def cmd_run(args) -> int:
     profile = get_profile(args.profile)
     adc = _adc_config(args)
     loop = LoopConfig(overrun_policy=args.policy,
-                      link=LinkConfig(kind=args.link, baud=args.baud, every_n_ticks=args.link_every))
+                      link=LinkConfig(kind=args.link, baud=args.baud, every_n_ticks=args.link_every,
+                                      stream=args.stream))
     out = Path(args.out)
     inputs = [args.image] + ([args.input] if args.input else [])
     refuse_output_onto_inputs([out], inputs)
@@ -90,7 +91,8 @@ def cmd_run(args) -> int:
 
     with staged_output_dir(out, RUN_COMMAND, overwrite=args.overwrite, inputs=inputs) as stage:
         fw = run_firmware(image, profile, xq, loop, emulate=emulate, check_reference=not args.no_check,
-                          build_dir=(stage / "build") if args.keep_build else None, quiet=args.quiet)
+                          build_dir=(stage / "build") if args.keep_build else None, quiet=args.quiet,
+                          adc_codes=codes)
         extra = {"input": force.description, "adc": {"bits": adc.bits, "min_N": adc.min_N, "max_N": adc.max_N,
                                                      "noise_lsb_rms": adc.noise_lsb_rms},
                  "overrun_policy": loop.overrun_policy, "image": str(args.image),
@@ -370,6 +372,8 @@ def _add_run(sub) -> None:
     r.add_argument("--baud", type=bounded_int(1200, 12_000_000, "--baud"), default=921600)
     r.add_argument("--link-every", type=bounded_int(1, 1000, "--link-every"), default=1,
                    help="one state frame every N ticks")
+    r.add_argument("--stream", default="states", choices=STREAMS,
+                   help="what the UART carries: state frames, raw-sample frames of the ADC counts, or both")
     _add_adc(r)
     r.add_argument("--no-emulator", action="store_true", help="numpy kernel + MAC cycle model only")
     r.add_argument("--no-check", action="store_true", help="skip the per-tick comparison with the numpy kernel")

@@ -3,7 +3,8 @@
 Per tick k the hardware timer fires at release r_k = k * P (P = clock_hz / tick_rate_hz cycles).
 Its ISR reads the ADC (adc_model), then the main context runs the encoder step on the sample
 (streaming normalisation + Mamba step, the kernel) and hands the state frame to the UART/USB DMA
-ring (state_link). The CPU's busy time for a tick is
+ring (state_link); with the link's stream "raw" or "both" the tick's ADC counts go out too, as a tacwire
+raw-sample frame. The CPU's busy time for a tick is
 
     irq entry/exit + ADC read + kernel cycles + frame encoding (CRC + COBS per byte),
 
@@ -25,6 +26,8 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+
+from tacwire import RawSampleFrame
 
 from .errors import FirmwareSimError
 from .mcu_profiles import MCUProfile
@@ -114,10 +117,18 @@ class LoopResult:
         return int(np.count_nonzero(self.action != 0))
 
 
-def simulate(kernel: TickKernel, codes: np.ndarray, profile: MCUProfile, cfg: LoopConfig) -> LoopResult:
+def simulate(kernel: TickKernel, codes: np.ndarray, profile: MCUProfile, cfg: LoopConfig,
+             raw_samples: np.ndarray | None = None) -> LoopResult:
     """Run the loop over the kernel inputs `codes`, (T,) int for one channel or (T, C) for C channels (one row per
-    tick, Q12 newtons for the TacMamba kernels). See the module docstring for the event rules."""
+    tick, Q12 newtons for the TacMamba kernels). See the module docstring for the event rules.
+
+    `raw_samples` (T, C) int32 ADC counts: what a link with stream "raw" or "both" sends as tacwire raw-sample
+    frames, one per step that ran (in the same slot as its state frame)."""
     codes = np.asarray(codes)
+    if cfg.link.sends_raw:
+        if raw_samples is None:
+            raise FirmwareSimError(f"LinkConfig.stream={cfg.link.stream!r} needs the raw ADC samples")
+        raw_samples = np.asarray(raw_samples).reshape(codes.shape[0], -1)
     if codes.ndim not in (1, 2) or codes.shape[0] == 0 or codes.size == 0:
         raise FirmwareSimError(f"simulate needs a non-empty (T,) or (T, C) stream of samples, got shape {codes.shape}")
     n = int(codes.shape[0])
@@ -137,14 +148,14 @@ def simulate(kernel: TickKernel, codes: np.ndarray, profile: MCUProfile, cfg: Lo
     outputs = np.zeros((n, kernel.n_out), np.int16)
     link = StateLink(cfg.link)
     last_out = np.zeros(kernel.n_out, np.int16)
-    seq = 0
+    seq = raw_seq = 0
     held = skipped = dropped = 0
     source = "model"
 
     kernel.reset()
 
     def run(k: int, t0: int) -> int:
-        nonlocal last_out, seq, source
+        nonlocal last_out, seq, raw_seq, source
         res = kernel.tick(int(codes[k]) if codes.ndim == 1 else codes[k])
         if res.instructions is not None:
             c = profile.cycles_for(res.classes, res.taken_branches, kernel.flash_weight_bytes, b)
@@ -159,7 +170,7 @@ def simulate(kernel: TickKernel, codes: np.ndarray, profile: MCUProfile, cfg: Lo
         kc = int(math.ceil(c))
         t = t0 + isr + kc
         frame_bytes = 0
-        if k % cfg.link.every_n_ticks == 0:
+        if k % cfg.link.every_n_ticks == 0 and cfg.link.sends_states:
             # tacwire int16 carries value = raw 2^-frac_bits: kernels with a non-power-of-two feature
             # scale requantise onto that grid first (to_wire); the loop keeps the kernel's own output.
             payload = kernel.to_wire(res.out) if hasattr(kernel, "to_wire") else res.out
@@ -169,6 +180,12 @@ def simulate(kernel: TickKernel, codes: np.ndarray, profile: MCUProfile, cfg: Lo
             frame_bytes = len(frame.payload) * 2 + 24
             t += int(math.ceil(frame_bytes * per_byte))
             link.send(t / profile.clock_hz, frame)
+        if k % cfg.link.every_n_ticks == 0 and cfg.link.sends_raw:
+            raw = RawSampleFrame(raw_seq % (1 << 32), int(release[k] * 1_000_000 // profile.clock_hz),
+                                 np.asarray(raw_samples[k], np.int32).reshape(1, -1))
+            raw_seq += 1
+            t += int(math.ceil((28 + 4 * raw.n_channels) * per_byte))
+            link.send(t / profile.clock_hz, raw)
         start[k], finish[k], kcyc[k] = t0, t, kc
         busy[k] = t - t0
         last_out = np.asarray(res.out, np.int16)
@@ -196,7 +213,7 @@ def simulate(kernel: TickKernel, codes: np.ndarray, profile: MCUProfile, cfg: Lo
                     dropped += 1
                 pending = k
                 held += 1
-                if k % cfg.link.every_n_ticks == 0:
+                if k % cfg.link.every_n_ticks == 0 and cfg.link.sends_states:
                     held_payload = kernel.to_wire(last_out) if hasattr(kernel, "to_wire") else last_out
                     link.send(r / profile.clock_hz, make_frame(seq, r * 1_000_000 // profile.clock_hz,
                                                                cfg.link.encoder_generation, held_payload,

@@ -50,8 +50,10 @@ def choose_emulator(requested: bool) -> bool:
 
 
 def run_firmware(image, profile: MCUProfile, xq: np.ndarray, loop: LoopConfig, *, emulate: bool,
-                 check_reference: bool = True, build_dir: Path | None = None, quiet: bool = False) -> FirmwareRun:
-    """Run the loop over `xq` (T, C) int32 Q12 newtons (one row per tick) on `profile`.
+                 check_reference: bool = True, build_dir: Path | None = None, quiet: bool = False,
+                 adc_codes: np.ndarray | None = None) -> FirmwareRun:
+    """Run the loop over `xq` (T, C) int32 Q12 newtons (one row per tick) on `profile`; `adc_codes` (T, C) are
+    the counts behind them, streamed as raw-sample frames when the loop's link asks for them.
 
     `emulate`: the generated C on the emulated core (needs the Arm toolchain and unicorn); `build_dir` keeps its
     sources and binaries (else a temporary directory). `check_reference` compares every emulated tick with the
@@ -74,7 +76,7 @@ def run_firmware(image, profile: MCUProfile, xq: np.ndarray, loop: LoopConfig, *
     kernel.tick = counted
     t0 = time.perf_counter()
     try:
-        res = simulate(kernel, codes, profile, loop)
+        res = simulate(kernel, codes, profile, loop, raw_samples=adc_codes)
     finally:
         bar.close()
         kernel.tick = inner

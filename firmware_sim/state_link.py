@@ -17,20 +17,25 @@ from tacwire import StateFrame, encode_frame
 from .errors import FirmwareSimError
 
 LINKS = ("uart", "usb-fs")
+STREAMS = ("states", "raw", "both")
 
 
 @dataclass(frozen=True)
 class LinkConfig:
     """kind: "uart" or "usb-fs"; baud: UART bit rate; every_n_ticks: one frame per n ticks;
-    tx_ring_bytes: DMA ring size; encoder_generation: put in every frame."""
+    tx_ring_bytes: DMA ring size; encoder_generation: put in every frame; stream: what goes out, "states" (state
+    frames), "raw" (raw-sample frames of the ADC counts) or "both"."""
 
     kind: str = "uart"
     baud: int = 921_600
     every_n_ticks: int = 1
     tx_ring_bytes: int = 1024
     encoder_generation: int = 0
+    stream: str = "states"
 
     def __post_init__(self) -> None:
+        if self.stream not in STREAMS:
+            raise FirmwareSimError(f"LinkConfig.stream={self.stream!r} must be one of {STREAMS}")
         if self.kind not in LINKS:
             raise FirmwareSimError(f"LinkConfig.kind={self.kind!r} must be one of {LINKS}")
         if not isinstance(self.baud, int) or not 1200 <= self.baud <= 12_000_000:
@@ -39,6 +44,14 @@ class LinkConfig:
             raise FirmwareSimError(f"LinkConfig.every_n_ticks={self.every_n_ticks!r} must be an integer in [1, 1000]")
         if not isinstance(self.tx_ring_bytes, int) or self.tx_ring_bytes < 64:
             raise FirmwareSimError(f"LinkConfig.tx_ring_bytes={self.tx_ring_bytes!r} must be an integer >= 64")
+
+    @property
+    def sends_states(self) -> bool:
+        return self.stream in ("states", "both")
+
+    @property
+    def sends_raw(self) -> bool:
+        return self.stream in ("raw", "both")
 
     @property
     def bytes_per_s_capacity(self) -> float:
@@ -65,8 +78,9 @@ class StateLink:
         self._backlog_bytes = max(0.0, self._backlog_bytes - dt * self.cfg.bytes_per_s_capacity)
         self._last_t = t_s
 
-    def send(self, t_s: float, frame: StateFrame) -> int:
-        """Queue one frame; returns its wire length in bytes (0 if dropped because the ring is full)."""
+    def send(self, t_s: float, frame) -> int:
+        """Queue one frame (a state or raw-sample frame) at device time `t_s` [s]; returns its wire length in bytes
+        (0 if it was dropped because the ring is full)."""
         self._drain(t_s)
         data = encode_frame(frame)
         if self._backlog_bytes + len(data) > self.cfg.tx_ring_bytes:

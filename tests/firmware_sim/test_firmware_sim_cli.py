@@ -209,3 +209,20 @@ def test_budget_model_fallback_writes_report_with_out_and_report_alias(tmp_path,
     assert main(["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator", "--report", str(report)]) == 0
     assert report.is_file() and report.with_suffix(".json").is_file()
     assert "profile" in capsys.readouterr().out
+
+
+def test_run_streams_raw_samples_beside_the_states(image_path, tmp_path):
+    from tacwire import RawSampleFrame, StateFrame
+
+    out = tmp_path / "both"
+    assert main(["run", "--image", str(image_path), "--no-emulator", "--quiet", "--ticks", "30", "--stream", "both",
+                 "--out", str(out)]) == 0
+    wire = (out / "states.tacwire").read_bytes()
+    frames = FrameDecoder(synced_at_start=True, accept=(StateFrame, RawSampleFrame)).feed(wire)
+    raw = [f for f in frames if isinstance(f, RawSampleFrame)]
+    codes = np.load(out / "states.npz")["adc_codes"]
+    assert len(raw) == 30 and np.array_equal(np.concatenate([f.samples for f in raw]), codes)
+    assert [f.device_time_us for f in raw] == [10_000 * k for k in range(30)]
+    # a host that reads states only (revision 1 behaviour) still gets every state and ignores the samples
+    states_only = FrameDecoder(synced_at_start=True)
+    assert len(states_only.feed(wire)) == 30 and states_only.counters.ignored_frames == 30
