@@ -15,6 +15,7 @@ All lengths are millimetres, angles degrees, forces newtons.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,6 +31,10 @@ from .param_checks import check_choice, check_field_types, check_range, check_ru
 PRINTED_MIN_WALL_MM = 0.8
 CAST_SILICONE_MIN_WALL_MM = 1.5
 PROCESSES = {"printed": PRINTED_MIN_WALL_MM, "cast_silicone": CAST_SILICONE_MIN_WALL_MM}
+# Surface triangles the contact body may be refined to (its bounding-box area over the area of an equilateral
+# triangle of edge mesh_edge_mm; the default body estimates ~1 800). Every triangle is ray-cast for the wall
+# check and carried into the STL and the FEM mesher, so this bounds build time and memory before any geometry.
+MAX_BODY_TRIANGLES = 300_000
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,14 @@ class ContactBodyParams:
         check_range(self, "column_segments", 8, 128, "facets")
         check_range(self, "fingertip_min_angle_deg", 0.0, 89.0, "deg")
         check_range(self, "mesh_edge_mm", 0.3, 10.0)
+        length = self.distal_length_mm + self.proximal_length_mm
+        height = self.column_height_mm + self.pad_thickness_mm
+        area = 2.0 * (self.width_mm * length + self.width_mm * height + length * height)
+        n_tri = area / (math.sqrt(3.0) / 4.0 * self.mesh_edge_mm**2)
+        check_rule(n_tri <= MAX_BODY_TRIANGLES, "ContactBodyParams", "mesh_edge_mm", self.mesh_edge_mm,
+                   f"refining a {self.width_mm:g} x {length:g} x {height:g} mm body to it needs ~{n_tri:,.0f} "
+                   f"triangles, more than the limit of {MAX_BODY_TRIANGLES:,} (fingertip_cad.params."
+                   "MAX_BODY_TRIANGLES); use a larger mesh_edge_mm")
         flat_lo = -self.proximal_length_mm
         flat_hi = self.distal_length_mm - self.tip_radius_mm
         check_range(self, "fingerpad_length_mm", 1.0, flat_hi - flat_lo)
@@ -81,6 +94,7 @@ class ContactBodyParams:
 
     @property
     def min_wall_mm(self) -> float:
+        """Thinnest wall the body's process allows, mm."""
         return PROCESSES[self.process]
 
 
@@ -269,6 +283,7 @@ class FingertipDesign:
 
     # ----------------------------------------------------------------- serialisation
     def to_dict(self) -> dict[str, Any]:
+        """Nested dict of every section and field (mm, N, deg); :meth:`from_dict` reads it back."""
         return dataclasses.asdict(self)
 
     @classmethod
@@ -293,6 +308,7 @@ class FingertipDesign:
             raise _located(exc, origin) from None
 
     def replace_gripper(self, jaw: GripperJaw) -> FingertipDesign:
+        """The same design fitted to gripper jaw `jaw`."""
         return dataclasses.replace(self, gripper=jaw)
 
 

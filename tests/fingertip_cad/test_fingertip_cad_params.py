@@ -190,3 +190,12 @@ def test_every_gripper_dimension_has_a_source():
         dims = {f.name for f in dataclasses.fields(g) if f.name.endswith("_mm")}
         assert dims <= set(g.sources), g.name
     assert len(presets.GRIPPERS) >= 3 and "piper" in presets.GRIPPERS
+
+
+def test_surface_refinement_is_bounded_before_any_geometry():
+    from fingertip_cad.params import MAX_BODY_TRIANGLES
+
+    ContactBodyParams(mesh_edge_mm=0.3)  # the default body at the finest edge is well inside the limit
+    with pytest.raises(ParameterError, match=f"more than the limit of {MAX_BODY_TRIANGLES:,}"):
+        ContactBodyParams(width_mm=60.0, distal_length_mm=80.0, proximal_length_mm=80.0, column_height_mm=30.0,
+                          pad_thickness_mm=30.0, mesh_edge_mm=0.3)
