@@ -154,9 +154,9 @@ def measure_inference(train_config: dict, history: int, steps: int) -> dict:
 def default_config(model: str, task: str, seed: int, tiny: bool):
     from .train_config import TrainConfig
     # the default budget is TrainConfig's: Stage 1 on 20 short batches, readout 1500 steps on 1000-tick
-    # dense windows (batch 4) then 300 steps on 5000-tick windows (batch 2). The earlier budget (150 steps
-    # on 600-tick windows, 450 long steps) left every model at <= 80%: event detection, not retention,
-    # was the bottleneck, and short steps teach it ~4x cheaper per press.
+    # dense windows (batch 4) then 300 steps on 5000-tick windows (batch 2). Event detection, not retention,
+    # limits every model, and short dense steps teach it ~4x cheaper per press
+    # (benchmarks/readout_recipe_study.py).
     cfg = TrainConfig(task=task, model=model, seed=seed, baseline_kwargs=BASELINE_KWARGS.get(model, ()))
     if tiny:
         cfg = replace(cfg, window_ticks=600, short_window_ticks=600, n_train_episodes=6, n_short_episodes=6,

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from tacbase.atomic_output import refuse_output_onto_inputs
-from tacbase.cli_runner import bounded_int, one_line
+from tacbase.cli_runner import add_quiet, bounded_int, one_line
 from tacbase.markdown_table import markdown_table
 from tactile_data.errors import TactileDataError
 from tactile_data.recording_folder import FOLDER_TABLE_HEADERS, folder_table_rows, load_folder
@@ -29,6 +29,7 @@ def add_parser(subparsers) -> None:
     c = sub.add_parser("check", help="validate a CSV/NPZ recording (or a folder of them) and print a summary")
     c.add_argument("file", help="a .csv / .npz recording, or a folder of them")
     add_recording_policies(c)
+    add_quiet(c)
     c.set_defaults(func=cmd_check)
     g = sub.add_parser("generate", help="write a synthetic episode as a recording")
     g.add_argument("--task", choices=TASKS, default="button")
@@ -36,6 +37,7 @@ def add_parser(subparsers) -> None:
                    help="episode length in 100 Hz ticks")
     g.add_argument("--seed", type=bounded_int(0, 2**32 - 1, "--seed"), default=0)
     g.add_argument("--out", required=True, help=".npz or .csv")
+    add_quiet(g)
     g.set_defaults(func=cmd_generate)
 
 

@@ -22,6 +22,7 @@ def add_parser(subparsers) -> None:
     pi.add_argument("--config", help="EncoderConfig JSON file (default: built-in defaults)")
     pi.add_argument("--seed", type=bounded_int(0, 2**32 - 1, "--seed"), default=0)
     pi.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_quiet(pi)
     pi.set_defaults(func=cmd_info)
     pd = subparsers.add_parser("demo", help="stream a built-in force trace through the default encoder's step")
     pd.add_argument("--seconds", type=bounded_float(0.2, MAX_DEMO_SECONDS, "--seconds"), default=10.0,

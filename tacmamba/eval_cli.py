@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from tacbase.atomic_output import OutputError, atomic_write_with, refuse_output_onto_inputs
+from tacbase.cli_runner import add_quiet
 from tactile_data.recording_folder import recording_files
 from tactile_data.recordings import NAN_POLICIES, TIMING_POLICIES, load_ticks
 
@@ -26,6 +27,7 @@ def add_parser(subparsers) -> None:
     e.add_argument("--data", required=True, help="a recording (.csv or .npz), or a folder of them")
     e.add_argument("--predictions", help="write per-tick predictions (pred_count, pred_phase) to this .npz")
     add_recording_policies(e)
+    add_quiet(e)
     e.set_defaults(func=run_eval)
 
 
@@ -65,8 +67,12 @@ def _eval_one(args, path: Path, enc, head, n_count: int, prefix: str) -> tuple[i
     from .recording_inference import run_on_recording
 
     cfg = enc.config
+    def note(msg: str) -> None:
+        if not args.quiet:
+            print(f"[eval] {msg}", file=sys.stderr)
+
     rec = load_ticks(path, cfg.sample_rate_hz, cfg.n_channels, nan_policy=args.nan_policy,
-                     timing_policy=args.timing_policy, on_resample=lambda msg: print(f"[eval] {msg}", file=sys.stderr))
+                     timing_policy=args.timing_policy, on_resample=note)
     out = run_on_recording(enc, rec.force_N, head, keep_features=False)
     pred_count, pred_phase = out.pred_count, out.pred_phase
     if args.predictions:

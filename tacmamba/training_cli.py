@@ -10,6 +10,7 @@ periodic checkpoint and a manifest marked incomplete.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from tacbase.atomic_output import (
     write_manifest,
 )
 from tacbase.cli_runner import add_quiet, bounded_float, bounded_int
+from tacbase.errors import EXIT_INTERRUPTED
 from tactile_data.task_generators import TASKS
 
 from .train_config import MAX_EPISODES, MAX_STEPS, MAX_WINDOW_TICKS
@@ -121,7 +123,11 @@ def run_train(args) -> int:
         res = train(cfg, progress=not args.quiet, checkpoint_path=ckpt, resume=resume)
     except KeyboardInterrupt:
         write_manifest(out, COMMAND, complete=False, extra={"interrupted": True})
-        raise
+        print(f"interrupted: {out} holds an incomplete run (marked so in its manifest); "
+              f"--resume continues it from {ckpt.name}" if ckpt.is_file() else
+              f"interrupted: {out} holds an incomplete run (marked so in its manifest) and no checkpoint yet",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     train_s = time.perf_counter() - t0
     ev_pool = make_pool(cfg.task, args.eval_episodes, cfg.eval_ticks, cfg.seed + 5000)
     ev = evaluate(res.model, res.readout, cfg.model, ev_pool, cfg.n_count, cfg.eval_queries_per_episode,

@@ -62,7 +62,8 @@ def test_interrupted_train_leaves_an_incomplete_run(tmp_path, monkeypatch, capsy
     monkeypatch.setattr(training, "train", interrupted)
     out = tmp_path / "run"
     assert main(["train", "--out", str(out), *TRAIN]) == 130
-    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("interrupted:") and "incomplete run" in err[0]
     m = read_manifest(out)
     assert m["command"] == "tacmamba train" and m["complete"] is False
     # a new run over it needs --resume or --overwrite, and says the old one was interrupted
