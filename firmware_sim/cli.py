@@ -242,7 +242,7 @@ def cmd_hil(args) -> int:
 
     from .board_project import ProjectConfig, build_project, get_board, write_project
     from .force_input import recording_force
-    from .hil_replay import QemuBoard, compare, expected_wire_states, replay, require_qemu
+    from .hil_replay import MAX_HIL_TICKS, QemuBoard, compare, expected_wire_states, replay, require_qemu
 
     board = get_board(args.board)
     out = Path(args.out)
@@ -251,6 +251,9 @@ def cmd_hil(args) -> int:
     image = _read_image(args.image)
     n_ch = int(image.config["n_channels"])
     force = recording_force(args.recording, n_ch, args.ticks, resample_to_tick=False)
+    if force.ticks > MAX_HIL_TICKS:
+        raise FirmwareSimError(f"{args.recording}: {force.ticks} ticks, more than hil's limit of {MAX_HIL_TICKS} "
+                               "(1000 s of replay); pass --ticks N")
     require_qemu()
     adc = _adc_config(args)
     codes = np.stack([adc.sample(force.force_N[:, c]) for c in range(n_ch)], axis=1)
