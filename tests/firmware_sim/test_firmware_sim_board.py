@@ -29,22 +29,40 @@ def _recording(path, ticks: int, channels: int = 1):
     return path
 
 
+@pytest.fixture(scope="module")
+def tiny_project(tiny_path, tmp_path_factory):
+    """`firmware_sim project --build` of the tiny image (replay input): the tree and its build."""
+    out = tmp_path_factory.mktemp("proj") / "fw"
+    assert main(["project", "--image", str(tiny_path), "--board", "stm32f405", "--out", str(out), "--build",
+                 "--quiet"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_board_elf(tiny_project):
+    return tiny_project / "build" / "firmware.elf"
+
+
 @pytest.mark.needs_arm
-def test_project_tree_builds_with_make_alone(tiny_path, tmp_path, capsys):
-    out = tmp_path / "fw"
-    assert main(["project", "--image", str(tiny_path), "--board", "stm32f405", "--out", str(out), "--quiet"]) == 0
+def test_project_tree_builds_with_make_alone(tiny_project, tmp_path):
+    import shutil
+
+    out = tiny_project
     for name in ("Makefile", "stm32f405.ld", "README.md", "project.json", "src/main.c", "src/startup.c",
                  "include/stm32f405_regs.h", "include/board_config.h", "kernel/fw_kernel.h", "tacwire/tacwire.c"):
         assert (out / name).is_file(), name
     readme = (out / "README.md").read_text()
     assert "PA9" in readme and "st-flash" in readme and "dfu-util" in readme and "openocd" in readme
-    proc = subprocess.run(["make", "-s", "-C", str(out)], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
+    info = json.loads((out / "project.json").read_text())
+    assert info["sizes_bytes"]["text"] > 0 and info["qemu_machine"] == "netduinoplus2"
     assert (out / "build" / "firmware.elf").stat().st_size > 0 and (out / "build" / "firmware.bin").stat().st_size > 0
-    # the ADC build (a real fingertip) compiles too
-    proc = subprocess.run(["make", "-s", "-C", str(out), "clean", "all", "INPUT=adc", "OVERRUN=hold"],
-                          capture_output=True, text=True, timeout=300)
+    # `make -C DIR` on a fresh copy of the tree, in the ADC input and hold policy variant a real fingertip uses
+    copy = tmp_path / "fw"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("build"))
+    proc = subprocess.run(["make", "-s", "-C", str(copy), "INPUT=adc", "OVERRUN=hold"], capture_output=True,
+                          text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
+    assert (copy / "build" / "firmware.elf").is_file() and (copy / "build" / "firmware.bin").is_file()
 
 
 def test_project_refuses_an_unknown_board(tiny_path, tmp_path, capsys):
@@ -92,16 +110,6 @@ def test_hil_replay_is_bit_exact_on_every_tick(tiny_path, tmp_path):
     states = [f for f in frames if isinstance(f, StateFrame)]
     assert [f.seq for f in states] == list(range(150))
     assert [f.device_time_us for f in states] == [10_000 * k for k in range(150)]
-
-
-@pytest.fixture(scope="module")
-def tiny_board_elf(tiny_image, tmp_path_factory):
-    from firmware_sim.board_project import build_project, get_board, write_project
-
-    d = tmp_path_factory.mktemp("board")
-    write_project(tiny_image, get_board("stm32f405"), d)
-    build_project(d)
-    return d / "build" / "firmware.elf"
 
 
 def _until(port, dec, want, resend=None, max_reads=600):
@@ -156,15 +164,18 @@ def test_board_commands_choose_the_stream_and_reset_the_encoder(tiny_board_elf):
 
 @pytest.mark.needs_arm
 @pytest.mark.needs_qemu
-def test_a_board_that_never_answers_is_a_named_error_and_qemu_is_stopped(tiny_image, tmp_path):
-    from firmware_sim.c_codegen import generate
+def test_a_board_that_never_answers_is_a_named_error_and_qemu_is_stopped(tmp_path):
     from firmware_sim.cross_build import build_target
     from firmware_sim.errors import FirmwareSimError
     from firmware_sim.hil_replay import QemuBoard, replay
 
-    # the unicorn harness image starts with an entry table, not a vector table: on the board it never boots
-    gen = generate(tiny_image, tmp_path / "src")
-    build = build_target(gen.sources, gen.out_dir, tmp_path / "build", "cortex-m4")
+    # a harness image starts with an entry table, not a vector table: on the board it never boots
+    (tmp_path / "fw_kernel.h").write_text("#include <stdint.h>\n#define FW_N_OUT 1\n#define FW_N_IN 1\n"
+                                          "#define FW_STATE_BYTES 0\nextern int16_t fw_out[1];\n"
+                                          "extern int32_t fw_in[1];\nvoid fw_init(void);\nint32_t fw_tick(void);\n")
+    (tmp_path / "k.c").write_text('#include "fw_kernel.h"\nint16_t fw_out[1];\nint32_t fw_in[1];\n'
+                                  "void fw_init(void) {}\nint32_t fw_tick(void) { return 0; }\n")
+    build = build_target([tmp_path / "k.c"], tmp_path, tmp_path / "build", "cortex-m4")
     with QemuBoard(build.elf, "netduinoplus2") as board:
         with pytest.raises(FirmwareSimError, match="did not answer REPORT_COUNTERS|the firmware crashed"):
             replay(board, np.zeros((5, 1), np.int32), 921600, time_limit_s=3.0)
