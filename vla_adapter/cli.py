@@ -140,6 +140,45 @@ def _run_policy_server(args) -> int:
     return 0
 
 
+def _add_serve(sub) -> None:
+    p = sub.add_parser("serve", help="a real fingertip: serial link -> mailbox -> projector -> openpi server, "
+                                     "printing link health at the policy rate")
+    p.add_argument("--port", required=True, metavar="DEVICE",
+                   help="serial device, e.g. /dev/serial/by-id/usb-...-if00 (stable across replugs)")
+    p.add_argument("--baud", type=bounded_int(1, 20_000_000, "--baud"), default=921_600,
+                   help="bit rate of a real UART (USB CDC ignores it; default 921600)")
+    p.add_argument("--policy-host", required=True, help="openpi policy server host (or a ws:// URI)")
+    p.add_argument("--policy-port", type=bounded_int(1, 65535, "--policy-port"), required=True)
+    p.add_argument("--policy-hz", type=bounded_float(0.01, 100.0, "--policy-hz"), default=1.0,
+                   help="policy queries per second (default 1)")
+    p.add_argument("--steps", type=bounded_int(0, 10_000_000, "--steps"), default=0,
+                   help="policy queries before stopping (default 0: until Ctrl-C)")
+    p.add_argument("--projector", default=None, help="saved TactileProjector state dict (default: seeded random)")
+    p.add_argument("--embed-width", type=bounded_int(1, 1 << 15, "--embed-width"), default=2048,
+                   help="token width of the random projector (default 2048)")
+    p.add_argument("--api-key", default=None, help="sent as 'Authorization: Api-Key ...'")
+    p.add_argument("--allow-untactile-server", action="store_true",
+                   help="only warn when the server does not declare this tactile token (default: refuse)")
+    p.add_argument("--connect-timeout", type=bounded_float(0.1, 600.0, "--connect-timeout"), default=10.0,
+                   help="seconds to wait for the port and the first state frame (default 10)")
+    add_quiet(p)
+    p.set_defaults(func=_run_serve)
+
+
+def _run_serve(args) -> int:
+    from vla_adapter.host_serve import ServeConfig, run_serve
+
+    cfg = ServeConfig(port=args.port, policy_host=args.policy_host, policy_port=args.policy_port,
+                      baudrate=args.baud, policy_hz=args.policy_hz, steps=args.steps, embed_width=args.embed_width,
+                      projector=args.projector, api_key=args.api_key,
+                      require_tactile=not args.allow_untactile_server, connect_timeout_s=args.connect_timeout)
+    s = run_serve(cfg, say=(lambda *a, **k: None) if args.quiet else print)
+    c = s["link_counters"]
+    print(f"{s['steps']} policy steps; link: {c['connects']} connects, {c['crc_errors']} CRC errors, "
+          f"{c['seq_gaps']} sequence gaps, {c['reconnects']} reconnects")
+    return 0
+
+
 def _add_stage2_moved(sub) -> None:
     # Stage 2 sits above the host adapter and has its own entry; the old spelling only says where it went.
     # prefix_chars without "-" lets every old flag through as a plain word, so any old command line gets here.
@@ -164,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo(sub)
     _add_lerobot(sub)
     _add_policy_server(sub)
+    _add_serve(sub)
     _add_stage2_moved(sub)
     add_monitor_parser(sub)
     return ap

@@ -19,6 +19,7 @@ import numpy as np
 
 from tacbase.errors import require_module
 from tacwire import FrameDecoder
+from vla_adapter.clock_offset import ClockOffset, ClockOffsetEstimator
 from vla_adapter.errors import VlaAdapterError
 from vla_adapter.mailbox import StateMailbox
 
@@ -30,13 +31,16 @@ class LinkConfig:
     """port: device path (e.g. /dev/ttyACM0 or a pty symlink). baudrate: ignored by USB CDC and
     ptys, kept for real UARTs [bit/s]. read_timeout_s: longest a read waits before the loop checks
     for stop [s]. reconnect_interval_s: wait between open attempts while the device is gone [s].
-    timing_log_len: how many per-frame timing records are kept (ring buffer)."""
+    timing_log_len: how many per-frame timing records are kept (ring buffer). exclusive: lock the port
+    (POSIX flock) so a second program cannot read half the bytes; a port another program holds is then an open
+    failure that names it."""
 
     port: str
     baudrate: int = 921_600
     read_timeout_s: float = 0.02
     reconnect_interval_s: float = 0.05
     timing_log_len: int = 20_000
+    exclusive: bool = True
 
     def __post_init__(self) -> None:
         if not self.port:
@@ -88,6 +92,7 @@ class SerialLink:
         self._connected = threading.Event()
         self._thread: threading.Thread | None = None
         self.last_error: str | None = None
+        self.clock = ClockOffsetEstimator()
 
     # -- control ---------------------------------------------------------------------------------
     def start(self) -> SerialLink:
@@ -123,6 +128,10 @@ class SerialLink:
         out.update(self.decoder.counters.as_dict())
         return out
 
+    def clock_offset(self) -> ClockOffset | None:
+        """The device-to-host clock offset and drift estimated from the frames so far (None before any)."""
+        return self.clock.estimate()
+
     def latency_stats_ms(self) -> dict[str, float]:
         """Device sample -> mailbox publish latency over the timing log, when device and host share
         a clock (the in-process simulator stamps with time.monotonic()). Units: ms."""
@@ -144,7 +153,7 @@ class SerialLink:
         cfg = self.config
         while not self._stop.is_set():
             try:
-                port = serial.Serial(cfg.port, cfg.baudrate, timeout=cfg.read_timeout_s)
+                port = serial.Serial(cfg.port, cfg.baudrate, timeout=cfg.read_timeout_s, exclusive=cfg.exclusive)
             except (serial.SerialException, OSError, ValueError) as err:
                 self.stats.open_failures += 1
                 self.last_error = f"open {cfg.port}: {err}"
@@ -173,6 +182,8 @@ class SerialLink:
         self.stats.connects += 1
         if self.stats.connects > 1:
             self.stats.reconnects += 1
+        self.last_error = None  # it described the connection that is now gone
+        self.clock.reset()      # a reconnected device may have rebooted: a new clock
         self._connected.set()
 
     def _read_loop(self, port: serial.Serial) -> None:
@@ -188,5 +199,6 @@ class SerialLink:
             for f in frames:
                 t0 = time.perf_counter()
                 mailbox.publish(f, rx)
+                self.clock.add(f.device_time_us, rx)
                 timing.append(FrameTiming(f.seq, f.device_time_us, rx, time.perf_counter() - t0,
                                           mailbox.generation))
