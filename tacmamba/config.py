@@ -84,8 +84,8 @@ class EncoderConfig:
         for name, hi in MAX_SIZES.items():
             _check(getattr(self, name) <= hi, name, getattr(self, name), f"an integer in [1, {hi}]")
         _check(isinstance(self.dt_rank, int) and not isinstance(self.dt_rank, bool)
-               and 0 <= self.dt_rank <= self.d_model, "dt_rank", self.dt_rank,
-               f"an integer in [0, d_model = {self.d_model}] (0 = auto, ceil(d_model / 16))")
+               and 0 <= self.dt_rank <= MAX_SIZES["d_model"], "dt_rank", self.dt_rank,
+               f"an integer in [0, {MAX_SIZES['d_model']}] (0 = auto, ceil(d_model / 16))")
         _check(self.parameter_estimate <= MAX_PARAMETERS, "d_model", self.d_model,
                f"a model of at most {MAX_PARAMETERS} parameters (MAX_PARAMETERS); these sizes give "
                f"~{self.parameter_estimate}")
