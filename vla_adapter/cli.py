@@ -81,6 +81,9 @@ def _add_lerobot(sub) -> None:
     p.add_argument("--seed", type=bounded_int(0, 2**31 - 1, "--seed"), default=0)
     p.add_argument("--overwrite", action="store_true",
                    help="replace DIR if it holds an earlier lerobot-export dataset (never anything else)")
+    p.add_argument("--action-format", choices=("vector", "id"), default="vector",
+                   help="action column: a float32 one-hot vector over the task's actions (default, what pi0-family "
+                        "policies regress) or the int64 action id")
     add_quiet(p)
     p.set_defaults(func=_run_lerobot)
 
@@ -88,7 +91,8 @@ def _add_lerobot(sub) -> None:
 def _run_lerobot(args) -> int:
     from vla_adapter.demo_export import export_demos
 
-    s = export_demos(args.task, args.episodes, args.out, args.checkpoint, seed=args.seed, overwrite=args.overwrite)
+    s = export_demos(args.task, args.episodes, args.out, args.checkpoint, seed=args.seed, overwrite=args.overwrite,
+                     action_format=args.action_format)
     print(f"wrote LeRobot v3.0 dataset {s['root']}: {s['episodes']} episodes, {s['frames']} frames at {s['fps']} Hz; "
           f"read back with pyarrow OK; features {', '.join(s['features'])}")
     return 0

@@ -4,7 +4,9 @@ One LeRobot frame per policy step (fps = sensor rate / ticks_per_step = 10 Hz):
 ``observation.visual`` (camera feature), ``observation.state`` (proprioception),
 ``observation.tactile_state`` (frozen encoder feature h_t at the decision tick),
 ``observation.tactile_valid`` (False before the first force tick), ``observation.phase_segment``
-(Stage-1 segmentation index, what Phase-Uniform Sampling draws from) and ``action`` (expert action id).
+(Stage-1 segmentation index, what Phase-Uniform Sampling draws from) and ``action``: by default a float32
+one-hot vector over the task's actions (named), what pi0-family policies regress; ``action_format="id"`` keeps
+the int64 action id.
 """
 
 from __future__ import annotations
@@ -16,15 +18,28 @@ import numpy as np
 from sim_tasks import TASK_TEXT, make_task, record_expert_demos
 from tacbase.atomic_output import check_output_dir, check_writable_dir, refuse_output_onto_inputs
 from vla_adapter.demo_features import DemoFeatures, embed_demos
+from vla_adapter.errors import LeRobotExportError
 from vla_adapter.frozen_encoder import load_frozen_encoder
 from vla_adapter.lerobot_export import EXPORT_COMMAND, Episode, ExportConfig, export_lerobot_v3, read_lerobot_v3
 
 SENSOR_RATE_HZ = 100
+ACTION_FORMATS = ("vector", "id")
 
 
-def demo_episodes(task_name: str, features: DemoFeatures) -> list[Episode]:
+def action_frames(action_ids: np.ndarray, action_names: tuple[str, ...], action_format: str) -> np.ndarray:
+    """(T,) int64 ids -> (T, n_actions) float32 one-hot ("vector") or the ids themselves ("id")."""
+    if action_format == "id":
+        return action_ids.astype(np.int64)
+    if action_format != "vector":
+        raise LeRobotExportError(f"action_format {action_format!r}: expected one of {ACTION_FORMATS}")
+    return np.eye(len(action_names), dtype=np.float32)[action_ids]
+
+
+def demo_episodes(task_name: str, features: DemoFeatures, action_names: tuple[str, ...],
+                  action_format: str = "vector") -> list[Episode]:
     """One LeRobot episode per demonstration: the frames above, (steps_i, ...) arrays each."""
     d = features.demos
+    names = {"action": list(action_names)} if action_format == "vector" else {}
     episodes = []
     for i in range(len(d.segments)):
         sl = d.rows(i)
@@ -34,15 +49,17 @@ def demo_episodes(task_name: str, features: DemoFeatures) -> list[Episode]:
             "observation.tactile_state": features.h[sl],
             "observation.tactile_valid": features.h_valid[sl],
             "observation.phase_segment": d.segments[i].astype(np.int64),
-            "action": d.action[sl],
-        }))
+            "action": action_frames(d.action[sl], action_names, action_format),
+        }, names=names))
     return episodes
 
 
 def export_demos(task_name: str, n_episodes: int, out: str | Path, checkpoint: str | None = None,
-                 seed: int = 0, overwrite: bool = False) -> dict:
+                 seed: int = 0, overwrite: bool = False, action_format: str = "vector") -> dict:
     """Record `n_episodes` expert demos, write them at `out` and read them back; returns a summary dict
     (root, episodes, frames, fps [Hz], features, encoder)."""
+    if action_format not in ACTION_FORMATS:
+        raise LeRobotExportError(f"action_format {action_format!r}: expected one of {ACTION_FORMATS}")
     inputs = [checkpoint] if checkpoint else []
     # every refusal the export would make at the end, made before recording and embedding
     refuse_output_onto_inputs([out], inputs)
@@ -52,7 +69,7 @@ def export_demos(task_name: str, n_episodes: int, out: str | Path, checkpoint: s
     encoder, enc_desc = load_frozen_encoder(checkpoint, seed)
     features = embed_demos(record_expert_demos(task, n_episodes, seed), encoder)
     fps = int(round(SENSOR_RATE_HZ / task.cfg.ticks_per_step))
-    root = export_lerobot_v3(out, demo_episodes(task_name, features),
+    root = export_lerobot_v3(out, demo_episodes(task_name, features, tuple(task.actions), action_format),
                              ExportConfig(fps=fps, robot_type=f"sim_{task_name}"), overwrite=overwrite,
                              inputs=inputs)
     back = read_lerobot_v3(root)

@@ -54,8 +54,10 @@ DEFAULT_FEATURES = {
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 QUANTILE_NAMES = ("q01", "q10", "q50", "q90", "q99")
 STAT_NAMES = ("min", "max", "mean", "std", "count", *QUANTILE_NAMES)  # in meta/stats.json for every feature
-_ARROW = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64(), "bool": pa.bool_()}
-_NUMPY = {"float32": np.float32, "float64": np.float64, "int64": np.int64, "bool": np.bool_}
+# Integer columns keep their width (a uint8 feature stays uint8, as LeRobot's own writer keeps it).
+_INTS = ("int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64")
+_NUMPY = {"float32": np.float32, "float64": np.float64, "bool": np.bool_, **{n: np.dtype(n).type for n in _INTS}}
+_ARROW = {name: pa.from_numpy_dtype(np.dtype(t)) for name, t in _NUMPY.items()}
 
 
 @dataclass(frozen=True)
@@ -88,15 +90,16 @@ class Episode:
 
 
 def _dtype_name(arr: np.ndarray, key: str) -> str:
+    """The stored dtype: bool, the integer's own width, float64, or float32 for any other float."""
     if arr.dtype == np.bool_:
         return "bool"
     if np.issubdtype(arr.dtype, np.integer):
-        return "int64"
+        return arr.dtype.name
     if arr.dtype == np.float64:
         return "float64"
     if np.issubdtype(arr.dtype, np.floating):
         return "float32"
-    raise LeRobotExportError(f"feature {key!r}: unsupported dtype {arr.dtype}")
+    raise LeRobotExportError(f"feature {key!r}: unsupported dtype {arr.dtype} (expected bool, an integer or a float)")
 
 
 def _features_of(episodes: list[Episode]) -> dict[str, dict]:

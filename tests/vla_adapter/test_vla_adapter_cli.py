@@ -29,12 +29,16 @@ def test_lerobot_export_writes_a_dataset_and_replaces_only_its_own(tmp_path, cap
     assert back.info["fps"] == 10 and back.info["total_episodes"] == 2
     assert back.info["features"]["observation.tactile_state"]["shape"] == [16]
     assert not back.frames["observation.tactile_valid"][0]  # no force seen before the first decision
+    action = back.info["features"]["action"]
+    assert action["dtype"] == "float32" and action["shape"] == [6] and action["names"][3] == "press"
+    assert np.all(back.frames["action"].sum(1) == 1)  # one-hot over the six button actions
     assert read_manifest(out)["command"] == "vla_adapter lerobot-export"
     # a second run needs --overwrite (exit 3, dataset intact), then replaces the dataset whole
     assert main(["lerobot-export", "--episodes", "2", "--out", str(out)]) == 3
     assert "--overwrite" in capsys.readouterr().err
-    assert main(["lerobot-export", "--episodes", "3", "--out", str(out), "--overwrite"]) == 0
-    assert read_lerobot_v3(out).info["total_episodes"] == 3
+    assert main(["lerobot-export", "--episodes", "3", "--out", str(out), "--overwrite", "--action-format", "id"]) == 0
+    back = read_lerobot_v3(out)
+    assert back.info["total_episodes"] == 3 and back.info["features"]["action"]["dtype"] == "int64"
 
 
 def test_lerobot_export_refuses_a_foreign_directory(tmp_path, capsys):

@@ -141,3 +141,13 @@ def test_stats_hold_quantiles_for_every_numeric_feature(tmp_path):
     assert stats["timestamp"]["count"] == [180]
     per_episode = pq.read_table(root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
     assert per_episode[1]["stats/frame_index/q99"] == pytest.approx([np.quantile(np.arange(60), 0.99)])
+
+
+def test_integer_dtypes_are_kept(tmp_path):
+    eps = _episodes(2)
+    for e in eps:
+        e.frames["observation.gripper_code"] = np.arange(len(e.frames["action"]), dtype=np.uint8)
+    root = export_lerobot_v3(tmp_path / "ds", eps)
+    back = read_lerobot_v3(root)
+    assert back.info["features"]["observation.gripper_code"]["dtype"] == "uint8"
+    assert back.frames["observation.gripper_code"].dtype == np.uint8
