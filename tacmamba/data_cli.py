@@ -2,7 +2,8 @@
 
 ``check`` validates a recording (the one validation layer, :mod:`tactile_data.recordings`) and prints its
 summary, or validates every recording of a folder (a dataset, :mod:`tactile_data.recording_folder`) and prints one
-table, exiting 3 and naming each bad file when any is refused; ``generate`` writes a synthetic episode as a
+table, exiting 3 and naming each bad file when any is refused; ``summary DIR --plot FILE.png`` adds a figure of the
+force traces with their detected phase boundaries; ``generate`` writes a synthetic episode as a
 recording (NPZ with ``label_*`` arrays, or CSV).
 """
 
@@ -31,6 +32,13 @@ def add_parser(subparsers) -> None:
     add_recording_policies(c)
     add_quiet(c)
     c.set_defaults(func=cmd_check)
+    m = sub.add_parser("summary", help="validate a folder of recordings, print its table and plot the traces")
+    m.add_argument("folder", help="a folder of .csv / .npz recordings")
+    m.add_argument("--plot", required=True, metavar="FILE.png",
+                   help="force traces with the detected phase boundaries")
+    add_recording_policies(m)
+    add_quiet(m)
+    m.set_defaults(func=cmd_summary)
     g = sub.add_parser("generate", help="write a synthetic episode as a recording")
     g.add_argument("--task", choices=TASKS, default="button")
     g.add_argument("--ticks", type=bounded_int(500, MAX_EPISODE_TICKS, "--ticks"), default=5000,
@@ -43,7 +51,8 @@ def add_parser(subparsers) -> None:
 
 def cmd_check(args) -> int:
     if Path(args.file).is_dir():
-        return check_folder(args)
+        check_folder(args, args.file)
+        return 0
     rec = load_recording(args.file, nan_policy=args.nan_policy, timing_policy=args.timing_policy)
     s = rec.summary()
     print(f"file: {s['file']}")
@@ -57,18 +66,30 @@ def cmd_check(args) -> int:
     return 0
 
 
-def check_folder(args) -> int:
-    entries = load_folder(args.file, nan_policy=args.nan_policy, timing_policy=args.timing_policy)
+def cmd_summary(args) -> int:
+    from tactile_data.recording_folder import recording_files
+
+    from .data_summary_plot import plot_recordings
+    refuse_output_onto_inputs([args.plot], recording_files(args.folder))
+    entries = check_folder(args, args.folder)
+    n = plot_recordings([e.recording for e in entries], Path(args.plot))
+    print(f"wrote {args.plot} ({n} of {len(entries)} recordings drawn)")
+    return 0
+
+
+def check_folder(args, folder) -> list:
+    """Validate every recording of `folder` and print the table; raises naming every refused file."""
+    entries = load_folder(folder, nan_policy=args.nan_policy, timing_policy=args.timing_policy)
     print(markdown_table(FOLDER_TABLE_HEADERS, folder_table_rows(entries), ["l", "l"] + ["r"] * 8), end="")
     bad = [e for e in entries if e.error is not None]
     for e in bad:
         print(f"bad: {one_line(e.error)}")
     if bad:
-        raise TactileDataError(f"{args.file}: {len(bad)} of {len(entries)} recordings refused: "
+        raise TactileDataError(f"{folder}: {len(bad)} of {len(entries)} recordings refused: "
                                + ", ".join(e.path.name for e in bad))
     labelled = sum("label_count" in e.recording.labels for e in entries)
     print(f"ok: {len(entries)} recordings, {labelled} labelled")
-    return 0
+    return entries
 
 
 def cmd_generate(args) -> int:

@@ -106,3 +106,12 @@ def test_eval_folder_prints_per_file_and_overall_accuracy(folder, trained_ckpt, 
     assert main(["eval", "--checkpoint", str(trained_ckpt), "--data", str(folder),
                  "--predictions", str(tmp_path / "p.npz")]) == 3
     assert "use `python -m tacmamba embed" in capsys.readouterr().err
+
+
+def test_data_summary_plots_the_folder(folder, tmp_path, capsys):
+    png = tmp_path / "summary.png"
+    assert main(["data", "summary", str(folder), "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "3 of 3 recordings drawn" in capsys.readouterr().out
+    assert main(["data", "summary", str(folder), "--plot", str(folder / "ep1.npz")]) == 3
+    assert "also an input" in capsys.readouterr().err
