@@ -101,7 +101,8 @@ def calibration_ranges(encoder: TacMambaEncoder, streams: np.ndarray, batch: int
     """Max |value| of every quantized tensor over `streams` (n, L, C) [N].
 
     Returns {"zr": float, "resid": float, "feat": float, f"L{l}.{name}": float, except "dx" (E,) and
-    "ssm" (E, N) arrays}.
+    "ssm" (E, N) arrays}, plus f"L{l}.delta_median" (E,): the typical Delta per inner channel (for the
+    state-width choice, state_width.py).
     """
     streams = np.asarray(streams, dtype=np.float32)
     if streams.ndim != 3 or streams.shape[2] != encoder.config.n_channels:
@@ -110,6 +111,7 @@ def calibration_ranges(encoder: TacMambaEncoder, streams: np.ndarray, batch: int
     if not np.isfinite(streams).all():
         raise ExportError("calibration streams contain NaN/inf samples")
     ranges: dict = {}
+    medians: dict = {}
 
     def upd(key, val):
         ranges[key] = np.maximum(ranges[key], val) if key in ranges else val
@@ -122,12 +124,16 @@ def calibration_ranges(encoder: TacMambaEncoder, streams: np.ndarray, batch: int
         for li in range(encoder.config.n_layers):
             for name in PER_LAYER:
                 t = np.abs(tr[f"L{li}.{name}"])
+                if name == "delta":
+                    medians.setdefault(f"L{li}.delta_median", []).append(np.median(t, axis=(0, 1)))
                 if name == "ssm":
                     upd(f"L{li}.ssm", t.max(axis=(0, 1)))
                 elif name == "dx":
                     upd(f"L{li}.dx", t.max(axis=(0, 1)))
                 else:
                     upd(f"L{li}.{name}", float(t.max()))
+    for key, parts in medians.items():        # median of the per-batch medians: enough for a typical Delta
+        ranges[key] = np.median(np.stack(parts), axis=0)
     return ranges
 
 

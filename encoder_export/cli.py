@@ -40,12 +40,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="test episodes of the accuracy check")
     ap.add_argument("--eval-ticks", type=bounded_int(MIN_STREAM_TICKS, MAX_TICKS, "--eval-ticks"), default=5000,
                     help="history length of the accuracy check in ticks")
-    ap.add_argument("--ssm-state-bits", type=int, choices=(16, 32), default=16,
-                    help="SSM state width: 16 (default) or 32 (integer_step/QUANTIZATION.md 5.5)")
+    ap.add_argument("--ssm-state-bits", type=_state_bits, default="auto", metavar="{auto,16,32}",
+                    help="SSM state width: auto (default: int32 when the int16 state drifts by more than 1 %% on a "
+                         "calibration stream; export_report.json says which and why), 16, or 32 "
+                         "(integer_step/QUANTIZATION.md 5.5)")
     ap.add_argument("--seed", type=int, default=0)
     add_quiet(ap)
     ap.set_defaults(func=cmd)
     return ap
+
+
+def _state_bits(text: str):
+    if text == "auto":
+        return "auto"
+    if text in ("16", "32"):
+        return int(text)
+    raise argparse.ArgumentTypeError(f"--ssm-state-bits: {text!r} is not one of auto, 16, 32")
 
 
 def main(argv=None) -> int:

@@ -32,6 +32,7 @@ from .parity import fp32_parity, int8_parity, integer_parity, integer_step_fn, o
 from .quantize import quantize_encoder
 from .readout_eval import accuracy_drop
 from .run_limits import MAX_CALIB_STREAMS, MAX_EVAL_EPISODES, MAX_TICKS, MIN_STREAM_TICKS
+from .state_width import choose_state_bits
 
 
 def load_encoder(checkpoint, config: EncoderConfig | None, seed: int) -> tuple[TacMambaEncoder, dict, str]:
@@ -74,7 +75,7 @@ def verification(report: dict) -> dict:
 
 def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ticks: int = 5000,
                calib_streams: int = 6, calib_ticks: int = 10000, seed: int = 0, eval_episodes: int = 4,
-               eval_ticks: int = 5000, ssm_state_bits: int = 16,
+               eval_ticks: int = 5000, ssm_state_bits: int | str = "auto",
                profile: FirmwareProfile | None = None, progress: bool = True, log=print, overwrite: bool = False,
                inputs=()) -> dict:
     """Write step_fp32.onnx, step_int8.onnx (the integer graph, bit-exact with the firmware kernel),
@@ -82,7 +83,8 @@ def run_export(out_dir, checkpoint=None, config: EncoderConfig | None = None, ti
     export_report.json (+ .md, state_error.png) to out_dir, staged and moved into place whole.
 
     out_dir must be new, empty, or an earlier export (then `overwrite` is needed); it must not be, or
-    contain, the checkpoint or any of `inputs`. ticks: parity rollout length in 100 Hz ticks."""
+    contain, the checkpoint or any of `inputs`. ticks: parity rollout length in 100 Hz ticks. ssm_state_bits:
+    16, 32 or "auto" (state_width.choose_state_bits: int32 when the int16 state drifts on a calibration stream)."""
     check_run_sizes(ticks, calib_streams, calib_ticks, eval_episodes, eval_ticks)
     with staged_output_dir(out_dir, COMMAND, overwrite=overwrite, inputs=[checkpoint, *inputs]) as stage:
         return _export_into(Path(stage), checkpoint, config, ticks, calib_streams, calib_ticks, seed, eval_episodes,
@@ -101,8 +103,13 @@ def _export_into(out: Path, checkpoint, config, ticks, calib_streams, calib_tick
     ranges = calibration_ranges(encoder, cal, batch=2)
     cal_info = {"source": "tactile_data task generators (button, fries, cloth)", "streams": calib_streams,
                 "ticks": calib_ticks, "seed": 1000 + seed}
-    image = quantize_encoder(encoder, ranges, profile=profile, calibration_info=cal_info,
-                             ssm_state_bits=ssm_state_bits)
+
+    def quantize(bits: int):
+        return quantize_encoder(encoder, ranges, profile=profile, calibration_info=cal_info, ssm_state_bits=bits)
+
+    ssm_state_bits, width_choice = choose_state_bits(encoder, ranges, ssm_state_bits, cal[0], quantize)
+    log(f"      SSM state: int{ssm_state_bits} ({width_choice['reason']})")
+    image = quantize(ssm_state_bits)
 
     log("[2/6] writing firmware image and C header")
     img_path, hdr_path = out / "tacmamba.fwimg", out / "tacmamba_weights.h"
@@ -153,7 +160,7 @@ def _export_into(out: Path, checkpoint, config, ticks, calib_streams, calib_tick
                      "inputs": [i.name for i in m32.graph.input], "outputs": [o.name for o in m32.graph.output]},
             "int8": {"file": int8_path.name, "bytes": int8_path.stat().st_size, "ops": op_types(m8),
                      "state_rel_err_5000": p8["state_rel_err"], "state_cosine_5000": p8["state_cosine"],
-                     "details": p8, "ssm_state_bits": ssm_state_bits,
+                     "details": p8, "ssm_state_bits": ssm_state_bits, "ssm_state_bits_choice": width_choice,
                      "scheme": "int8 per-output-channel weights, int16 activations, integer arithmetic of "
                                "QUANTIZATION.md (own graph, onnx_integer.py); Q/DQ at the boundaries",
                      "vs_integer_kernel_lsb": lsb,

@@ -9,7 +9,9 @@ on the emulator. The tick's CPU time is what the firmware loop charges:
 
 converted with the profile's cycle table (nominal, and the low/high bounds of its constants). ESP32-S3
 is not emulated: it reuses the ARMv7E-M counts with its ISA factor (instruction_source "model").
-Without the Arm toolchain the sweep falls back to MACs x the profile's MLPerf Tiny cycles/MAC.
+Without the Arm toolchain the sweep falls back to `cycle_estimate` (fitted on emulator measurements of this
+kernel; such rows keep source "model", carry extra["estimate"] = True, are labelled "estimate" in the table and
+count as fitting only when their high bound fits).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .cross_build import have_arm_gcc
+from .cycle_estimate import estimate_kernel_cycles
 from .errors import FirmwareSimError
 from .mcu_profiles import PROFILES, MCUProfile
 
@@ -52,7 +55,7 @@ class BudgetRow:
     instructions: int | None
     cycles: dict            # {"nominal", "low", "high"} CPU cycles per tick (ISR + ADC + kernel + frame)
     kernel_cycles: float
-    source: str             # "emulator" | "model"
+    source: str             # "emulator" | "model" (not emulated: ESP32-S3, or the estimate without a toolchain)
     period_cycles: int
     clock_hz: int
     ram_state_bytes: int
@@ -68,7 +71,15 @@ class BudgetRow:
         return self.cycles["nominal"] / self.period_cycles
 
     @property
+    def estimate(self) -> bool:
+        """True when the kernel cycles come from cycle_estimate (no emulator measurement at all)."""
+        return bool(self.extra.get("estimate"))
+
+    @property
     def fits(self) -> bool:
+        """Nominal cycles within the period; for an estimate the high bound must fit too."""
+        if self.estimate:
+            return self.fits_high
         return self.cycles["nominal"] <= self.period_cycles
 
     @property
@@ -166,10 +177,11 @@ def rows_for_image(image, measures: dict[str, KernelMeasure] | None, tick_rate_h
             extra = {"bit_exact": m.bit_exact, "text_bytes": m.text_bytes, "stack_bytes": m.stack_bytes,
                      "cpi": kc["nominal"] / max(instr, 1)}
         else:
-            # No emulator: MACs x the MLPerf Tiny cycles/MAC of this core, with a 2x band either way.
-            c = macs * p.cycles_per_mac_reference
-            kc = {"nominal": c, "low": c / 2, "high": 2 * c}
-            src, instr, extra = "model", None, {}
+            # No emulator: the estimate fitted on emulator measurements of this kernel (cycle_estimate).
+            kc = estimate_kernel_cycles(p.name, image.config)
+            src, instr = "model", None
+            extra = {"estimate": True, "cycle_model": "estimate calibrated on emulator measurements of this kernel "
+                                                      "(firmware_sim/cycle_estimate.py)"}
         rows.append(BudgetRow(profile=p.name, d_model=cfg.d_model, n_layers=cfg.n_layers, macs=macs,
                               instructions=instr, cycles=_tick_cycles(p, kc, cfg.feature_dim),
                               kernel_cycles=kc["nominal"], source=src, period_cycles=period, clock_hz=p.clock_hz,
@@ -208,10 +220,14 @@ def table_markdown(rows: list[BudgetRow]) -> str:
     lines = [head]
     for r in sorted(rows, key=lambda r: (r.profile, r.d_model, r.n_layers)):
         band = f"{r.ms:.3f} ({_fmt_ms(r.cycles['low'], r.clock_hz)}-{_fmt_ms(r.cycles['high'], r.clock_hz)})"
-        fit = "yes" if r.fits and r.fits_high else ("yes (nominal; high bound over)" if r.fits else "**NO**")
+        if r.estimate:
+            fit = "yes (estimate)" if r.fits_high else "**NO** (estimate; high bound over)"
+        else:
+            fit = "yes" if r.fits and r.fits_high else ("yes (nominal; high bound over)" if r.fits else "**NO**")
+        src = "estimate" if r.estimate else r.source
         lines.append(f"| {r.profile} | {r.d_model} | {r.n_layers} | {r.macs} | "
                      f"{r.instructions if r.instructions is not None else '-'} | {r.cycles_per_mac:.2f} | {band} | "
-                     f"{100 * r.utilization:.1f} | {fit} | {r.margin_ms:+.3f} | {r.source} |")
+                     f"{100 * r.utilization:.1f} | {fit} | {r.margin_ms:+.3f} | {src} |")
     return "\n".join(lines)
 
 

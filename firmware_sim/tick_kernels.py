@@ -1,6 +1,7 @@
 """The three runnable forms of the integer step behind one interface (firmware_loop.TickKernel).
 
-* ReferenceTickKernel: the numpy specification (integer_step.ReferenceStep); cycles from the MAC cycle model.
+* ReferenceTickKernel: the numpy specification (integer_step.ReferenceStep); cycles from `cycle_estimate`
+  (fitted on emulator measurements of this kernel: an estimate, labelled so).
 * HostCTickKernel: the generated C compiled with the host gcc, called through ctypes (fast, always there).
 * EmulatedTickKernel: the generated C cross-compiled for the profile's core and run on the emulated
   MCU (unicorn); per-tick instruction mix from the emulator. Optionally checks every tick against the
@@ -15,13 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from integer_step import ReferenceStep, Stream, act_scale
+from integer_step import ReferenceStep, Stream, act_scale, image_meta
 from integer_step.image_format import FirmwareImage
 from integer_step.image_layout import flash_weight_bytes, ram_state_bytes
 
 from .arm_emulator import CortexMEmulator
 from .c_codegen import GeneratedSources, generate
 from .cross_build import build_host_library, build_target
+from .cycle_estimate import SOURCE as SOURCE_ESTIMATE
+from .cycle_estimate import estimate_kernel_cycles
 from .errors import FirmwareSimError
 from .firmware_loop import KernelTick
 from .mcu_profiles import MCUProfile
@@ -55,10 +58,10 @@ def to_wire(out_q: np.ndarray, requant: tuple[int, int, int]) -> np.ndarray:
 
 
 class ReferenceTickKernel:
-    """The numpy reference step on one stream; cycles per tick from the profile's MAC cycle model."""
+    """The numpy reference step on one stream; kernel cycles per tick from the calibrated estimate
+    (`cycle_source` "estimate"; `cycle_estimate` holds its nominal/low/high band)."""
 
     def __init__(self, image: FirmwareImage, profile: MCUProfile | None = None):
-        from integer_step import image_meta
         from tacmamba.config import EncoderConfig
         from tacmamba.model_cost import step_cost
 
@@ -71,6 +74,8 @@ class ReferenceTickKernel:
         self.ram_state_bytes = ram_state_bytes(image)
         self.macs = step_cost(EncoderConfig.from_dict(image_meta(image)["encoder_config"])).macs
         self.profile = profile
+        self.cycle_source = SOURCE_ESTIMATE
+        self.cycle_estimate = None if profile is None else estimate_kernel_cycles(profile.name, image.config)
 
     def reset(self) -> None:
         self.kernel.reset()
@@ -80,7 +85,7 @@ class ReferenceTickKernel:
 
     def tick(self, code) -> KernelTick:
         out = self.kernel.step(np.atleast_1d(np.asarray(code, dtype=np.int64)))
-        cyc = None if self.profile is None else self.macs * self.profile.cycles_per_mac_reference
+        cyc = None if self.cycle_estimate is None else self.cycle_estimate["nominal"]
         return KernelTick(out=out, model_cycles=cyc)
 
 

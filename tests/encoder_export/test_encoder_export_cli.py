@@ -71,6 +71,9 @@ def test_cli_writes_contract_files(tmp_path, capsys):
     lsb = rep["onnx"]["int8"]["vs_integer_kernel_lsb"]
     assert lsb["feature_lsb"]["max"] == 0 and lsb["state_lsb"]["max"] == 0       # bit-exact with the firmware
     assert rep["verification"] == {"integer_onnx_bit_exact": True, "fp32_within_target": True, "ok": True}
+    choice = rep["onnx"]["int8"]["ssm_state_bits_choice"]                     # the default width is "auto"
+    assert choice["requested"] == "auto" and choice["chosen"] == rep["onnx"]["int8"]["ssm_state_bits"] in (16, 32)
+    assert "int16 state rel. error" in choice["reason"]
     assert "QuantizeLinear" in rep["onnx"]["qdq_float"]["ops"]
     int(rep["firmware_image"]["crc32"], 16)
     assert rep["firmware_image"]["bytes"] == (out / "tacmamba.fwimg").stat().st_size

@@ -143,3 +143,24 @@ def test_int32_state_variant_tracks_float_and_qdq():
     assert mo["state_rel_err"] < 0.02
     with pytest.raises(Exception, match="ssm_state_bits = 8"):
         quantize_encoder(enc, calibration_ranges(enc, cal), ssm_state_bits=8)
+
+
+def test_auto_state_width_follows_the_measured_int16_drift(tiny_encoder, monkeypatch):
+    import encoder_export.state_width as sw
+
+    cal = tactile_streams(1, 800, 1, seed=4)
+    ranges = calibration_ranges(tiny_encoder, cal)
+    assert ranges["L0.delta_median"].shape == (tiny_encoder.config.d_inner,)
+
+    def quantize(bits):
+        return quantize_encoder(tiny_encoder, ranges, ssm_state_bits=bits)
+
+    err = sw.int16_state_error(tiny_encoder, quantize(16), cal[0])
+    assert 0.0 < err < 0.5
+    for limit, want in ((err * 0.5, 32), (err * 2.0, 16)):
+        monkeypatch.setattr(sw, "AUTO_STATE_ERR_LIMIT", limit)
+        bits, info = sw.choose_state_bits(tiny_encoder, ranges, "auto", cal[0], quantize)
+        assert bits == want and info["chosen"] == want and info["requested"] == "auto"
+        assert info["int16_state_rel_err"] == pytest.approx(err) and "calibration ticks" in info["reason"]
+        assert info["dead_band"]["ratio"] >= 0.0
+    assert sw.choose_state_bits(tiny_encoder, ranges, 16, cal[0], quantize)[0] == 16

@@ -1,0 +1,45 @@
+"""The budget's fallback without the Arm toolchain: an estimate calibrated on emulator measurements, labelled so,
+and never "fits" when its high bound does not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_sim.budget import rows_for_image, table_markdown
+from firmware_sim.cycle_estimate import COEFFICIENTS, estimate_kernel_cycles
+from firmware_sim.mcu_profiles import PROFILES
+
+
+def test_every_profile_has_an_estimate_with_an_ordered_band(default_image):
+    assert set(COEFFICIENTS) == set(PROFILES)
+    for name in PROFILES:
+        est = estimate_kernel_cycles(name, default_image.config)
+        assert 0 < est["low"] < est["nominal"] < est["high"]
+
+
+def test_fallback_rows_are_estimates_and_fit_only_on_their_high_bound(default_image):
+    rows = rows_for_image(default_image, None)
+    assert all(r.estimate and r.source == "model" and r.instructions is None for r in rows)
+    for r in rows:
+        assert r.fits == (r.cycles["high"] <= r.period_cycles)
+    m0 = next(r for r in rows if r.profile == "cortex-m0plus-64")
+    assert not m0.fits                       # the default image misses the 10 ms tick on the M0+ (12.8 ms)
+    text = table_markdown(rows)
+    assert "estimate" in text and "| yes |" not in text
+
+
+@pytest.mark.needs_arm
+def test_estimate_is_within_25_percent_of_the_emulator(tiny_image):
+    """An image the calibration did not see (d_model 8, d_state 4): the estimate holds on every profile."""
+    from firmware_sim.budget import measure_kernel, probe_stream
+
+    xq = probe_stream(4)
+    cpus = sorted({p.build_cpu for p in PROFILES.values()})
+    measured = {r.profile: r.kernel_cycles
+                for r in rows_for_image(tiny_image, {c: measure_kernel(tiny_image, c, xq, check_reference=False)
+                                                     for c in cpus})}
+    for name in PROFILES:
+        est = estimate_kernel_cycles(name, tiny_image.config)["nominal"]
+        assert abs(est / measured[name] - 1) < 0.25, (name, est, measured[name])
+        assert np.isfinite(est)
