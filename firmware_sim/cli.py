@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from integer_step.limits import MAX_D_INNER, MAX_LAYERS
 from tacbase.atomic_output import OutputError, refuse_output_onto_inputs, staged_output_dir
 from tacbase.cli_runner import add_out, add_quiet, bounded_float, bounded_int, run
 
@@ -35,10 +36,10 @@ from .mcu_profiles import DEFAULT_PROFILE, PROFILES
 from .state_link import LINKS, STREAMS
 
 RUN_COMMAND = "firmware_sim run"
-# Budget sweep bounds: every config quantizes a fresh encoder and emulates it on three cores, so the sweep's cost
-# grows with d_model^2 x n_layers x configs. The largest config swept in reports/ is d_model 128, 4 layers.
-SWEEP_MAX_D_MODEL = 512
-SWEEP_MAX_LAYERS = 16
+# Budget sweep bounds: the integer step's size limits (the encoder's d_inner is 2 d_model), and at most
+# SWEEP_MAX_CONFIGS configs, each quantized and emulated on three cores (reports/ sweeps up to d_model 128, 4 layers).
+SWEEP_MAX_D_MODEL = MAX_D_INNER // 2
+SWEEP_MAX_LAYERS = MAX_LAYERS
 SWEEP_MAX_CONFIGS = 64
 SWEEP_MAX_TICKS = 1000
 

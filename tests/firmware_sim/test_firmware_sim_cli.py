@@ -163,7 +163,7 @@ def test_bad_inputs_give_one_line_errors_and_exit_3(image_path, tmp_path, capsys
     assert main(["budget", "--d-models", "8,x", "--out", str(tmp_path / "b")]) == 2
     assert "--d-models" in capsys.readouterr().err
     assert main(["budget", "--d-models", "100000", "--out", str(tmp_path / "b")]) == 2
-    assert "[1, 512]" in capsys.readouterr().err
+    assert "[1, 511]" in capsys.readouterr().err
     assert main(["budget", "--d-models", "8", "--n-layers", "1", "--no-emulator"]) == 3
     assert "--out DIR" in capsys.readouterr().err
 
