@@ -11,6 +11,10 @@ pseudo-terminal. The host opens that pty with pyserial, as it would open /dev/tt
 4. asks for the counters once more (CRC errors, overruns, held frames, dropped samples, as the board counted).
 
 QEMU runs in a child process with a hard time limit and is always terminated, also on errors and Ctrl-C.
+
+QEMU's virtual clock follows the host's, so the board's ``overruns`` counter also counts host scheduling stalls
+(a descheduled QEMU catches up several SysTick edges at once); the firmware's own cost per tick is what
+``firmware_sim run`` measures. Replayed samples wait in the board's queue, so such stalls lose no sample.
 """
 
 from __future__ import annotations
