@@ -102,7 +102,9 @@ def render_markdown(rows: list[dict], params: list[str], objective: Objective, t
         f"[{RATIO_RANGE[0]:g}, {RATIO_RANGE[1]:g}], R^2 >= {MIN_R2}, small strain (largest displacement < 10% of "
         f"the body's smallest dimension) and contact-body minimum wall >= {MIN_WALL_MM} mm.", "",
         f"**Fingertip and fingerpad gains within a factor 2 of each other: {'yes' if within2 else 'no'}** -- "
-        f"{len(within2)} of {n['ok']} solved designs{_closest(ok)}.",
+        f"{len(within2)} of {n['ok']} solved designs{_closest(ok)}; "
+        f"{sum(bool(r.get('small_strain')) for r in within2)} of those stay within small strain, where the linear "
+        "model holds.",
         "",
         f"## Best designs ({min(top, len(best))} of {len(best)} admissible)", "",
     ]
