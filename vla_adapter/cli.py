@@ -81,6 +81,8 @@ def _add_lerobot(sub) -> None:
     p.add_argument("--seed", type=bounded_int(0, 2**31 - 1, "--seed"), default=0)
     p.add_argument("--overwrite", action="store_true",
                    help="replace DIR if it holds an earlier lerobot-export dataset (never anything else)")
+    p.add_argument("--format", choices=("v3.0", "v2.1"), default="v3.0", dest="dataset_format",
+                   help="dataset layout: v3.0 (default, current LeRobot) or v2.1 (the LeRobot openpi's training pins)")
     p.add_argument("--action-format", choices=("vector", "id"), default="vector",
                    help="action column: a float32 one-hot vector over the task's actions (default, what pi0-family "
                         "policies regress) or the int64 action id")
@@ -92,8 +94,9 @@ def _run_lerobot(args) -> int:
     from vla_adapter.demo_export import export_demos
 
     s = export_demos(args.task, args.episodes, args.out, args.checkpoint, seed=args.seed, overwrite=args.overwrite,
-                     action_format=args.action_format)
-    print(f"wrote LeRobot v3.0 dataset {s['root']}: {s['episodes']} episodes, {s['frames']} frames at {s['fps']} Hz; "
+                     action_format=args.action_format, dataset_format=args.dataset_format)
+    print(f"wrote LeRobot {args.dataset_format} dataset {s['root']}: {s['episodes']} episodes, {s['frames']} "
+          f"frames at {s['fps']} Hz; "
           f"read back with pyarrow OK; features {', '.join(s['features'])}")
     return 0
 

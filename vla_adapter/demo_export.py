@@ -1,4 +1,4 @@
-"""Export simulated expert demonstrations as a LeRobot v3.0 dataset with the tactile state as a feature.
+"""Export simulated expert demonstrations as a LeRobot v3.0 (or v2.1) dataset with the tactile state as a feature.
 
 One LeRobot frame per policy step (fps = sensor rate / ticks_per_step = 10 Hz):
 ``observation.visual`` (camera feature), ``observation.state`` (proprioception),
@@ -21,9 +21,12 @@ from vla_adapter.demo_features import DemoFeatures, embed_demos
 from vla_adapter.errors import LeRobotExportError
 from vla_adapter.frozen_encoder import load_frozen_encoder
 from vla_adapter.lerobot_export import EXPORT_COMMAND, Episode, ExportConfig, export_lerobot_v3, read_lerobot_v3
+from vla_adapter.lerobot_v21 import export_lerobot_v21, read_lerobot_v21
 
 SENSOR_RATE_HZ = 100
 ACTION_FORMATS = ("vector", "id")
+# v3.0: the current LeRobot layout; v2.1: the one openpi's pinned LeRobot reads
+DATASET_FORMATS = {"v3.0": (export_lerobot_v3, read_lerobot_v3), "v2.1": (export_lerobot_v21, read_lerobot_v21)}
 
 
 def action_frames(action_ids: np.ndarray, action_names: tuple[str, ...], action_format: str) -> np.ndarray:
@@ -55,9 +58,12 @@ def demo_episodes(task_name: str, features: DemoFeatures, action_names: tuple[st
 
 
 def export_demos(task_name: str, n_episodes: int, out: str | Path, checkpoint: str | None = None,
-                 seed: int = 0, overwrite: bool = False, action_format: str = "vector") -> dict:
+                 seed: int = 0, overwrite: bool = False, action_format: str = "vector",
+                 dataset_format: str = "v3.0") -> dict:
     """Record `n_episodes` expert demos, write them at `out` and read them back; returns a summary dict
     (root, episodes, frames, fps [Hz], features, encoder)."""
+    if dataset_format not in DATASET_FORMATS:
+        raise LeRobotExportError(f"dataset format {dataset_format!r}: expected one of {sorted(DATASET_FORMATS)}")
     if action_format not in ACTION_FORMATS:
         raise LeRobotExportError(f"action_format {action_format!r}: expected one of {ACTION_FORMATS}")
     inputs = [checkpoint] if checkpoint else []
@@ -69,10 +75,11 @@ def export_demos(task_name: str, n_episodes: int, out: str | Path, checkpoint: s
     encoder, enc_desc = load_frozen_encoder(checkpoint, seed)
     features = embed_demos(record_expert_demos(task, n_episodes, seed), encoder)
     fps = int(round(SENSOR_RATE_HZ / task.cfg.ticks_per_step))
-    root = export_lerobot_v3(out, demo_episodes(task_name, features, tuple(task.actions), action_format),
+    write, read = DATASET_FORMATS[dataset_format]
+    root = write(out, demo_episodes(task_name, features, tuple(task.actions), action_format),
                              ExportConfig(fps=fps, robot_type=f"sim_{task_name}"), overwrite=overwrite,
                              inputs=inputs)
-    back = read_lerobot_v3(root)
+    back = read(root)
     if not np.array_equal(back.frames["observation.tactile_state"], features.h):
         raise RuntimeError(f"{root}: observation.tactile_state read back differs from what was written")
     return {"root": str(root), "episodes": n_episodes, "frames": int(back.info["total_frames"]), "fps": fps,

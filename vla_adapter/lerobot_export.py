@@ -102,7 +102,7 @@ def _dtype_name(arr: np.ndarray, key: str) -> str:
     raise LeRobotExportError(f"feature {key!r}: unsupported dtype {arr.dtype} (expected bool, an integer or a float)")
 
 
-def _features_of(episodes: list[Episode]) -> dict[str, dict]:
+def episode_features(episodes: list[Episode]) -> dict[str, dict]:
     if not episodes:
         raise LeRobotExportError("no episodes to export")
     first = episodes[0]
@@ -144,7 +144,7 @@ def _column(arr: np.ndarray, spec: dict) -> pa.Array:
     return pa.FixedSizeListArray.from_arrays(flat, n)
 
 
-def _stats(arr: np.ndarray) -> dict[str, list]:
+def feature_stats(arr: np.ndarray) -> dict[str, list]:
     """Per-dimension statistics of frames (T, *shape): min, max, mean, std, count and the quantiles LeRobot's
     QUANTILES normalisation (pi0 / pi0.5) reads, q01 q10 q50 q90 q99 (numpy's linear interpolation)."""
     a = np.asarray(arr, np.float64).reshape(len(arr), -1)
@@ -184,7 +184,7 @@ def export_lerobot_v3(root: str | os.PathLike, episodes: list[Episode], config: 
     """
     cfg = config or ExportConfig()
     root = Path(root)
-    feats = _features_of(episodes)
+    feats = episode_features(episodes)
     with staged_output_dir(root, EXPORT_COMMAND, overwrite=overwrite, inputs=inputs,
                            manifest_extra={"format": f"LeRobot {CODEBASE_VERSION}"}) as stage:
         ep_rows, defaults = _write_data_files(stage, episodes, feats, cfg)
@@ -192,11 +192,11 @@ def export_lerobot_v3(root: str | os.PathLike, episodes: list[Episode], config: 
     return root
 
 
-def _task_index(episodes: list[Episode]) -> dict[str, int]:
+def task_index_of(episodes: list[Episode]) -> dict[str, int]:
     return {t: i for i, t in enumerate(dict.fromkeys(ep.task for ep in episodes))}
 
 
-def _default_columns(n: int, ep_i: int, first_index: int, task_i: int, fps: int) -> dict[str, np.ndarray]:
+def default_columns(n: int, ep_i: int, first_index: int, task_i: int, fps: int) -> dict[str, np.ndarray]:
     """LeRobot's default columns of an n-frame episode: timestamp (n,) float32 [s] at `fps`, indices (n,) int64."""
     return {"timestamp": np.arange(n, dtype=np.float32) / np.float32(fps),
             "frame_index": np.arange(n, dtype=np.int64),
@@ -205,7 +205,7 @@ def _default_columns(n: int, ep_i: int, first_index: int, task_i: int, fps: int)
             "task_index": np.full(n, task_i, np.int64)}
 
 
-def _frame_table(ep: Episode, defaults: dict[str, np.ndarray], feats: dict) -> pa.Table:
+def frame_table(ep: Episode, defaults: dict[str, np.ndarray], feats: dict) -> pa.Table:
     """The episode's frames plus its default columns."""
     cols = {k: _column(ep.frames[k], feats[k]) for k in feats}
     cols.update({k: _column(v, DEFAULT_FEATURES[k]) for k, v in defaults.items()})
@@ -215,7 +215,7 @@ def _frame_table(ep: Episode, defaults: dict[str, np.ndarray], feats: dict) -> p
 def _write_data_files(stage: Path, episodes: list[Episode], feats: dict, cfg: ExportConfig) -> tuple[list, dict]:
     """Frames of many episodes per data file, rolled over at the size limit; returns (episode rows, the default
     columns over all frames)."""
-    task_index = _task_index(episodes)
+    task_index = task_index_of(episodes)
     limit = cfg.data_files_size_in_mb * 1e6
     chunk, file_i, pending, pending_bytes = 0, 0, [], 0
     ep_rows, global_index, all_defaults = [], 0, []
@@ -234,8 +234,8 @@ def _write_data_files(stage: Path, episodes: list[Episode], feats: dict, cfg: Ex
 
     for ep_i, ep in enumerate(episodes):
         n = len(next(iter(ep.frames.values())))
-        defaults = _default_columns(n, ep_i, global_index, task_index[ep.task], cfg.fps)
-        table = _frame_table(ep, defaults, feats)
+        defaults = default_columns(n, ep_i, global_index, task_index[ep.task], cfg.fps)
+        table = frame_table(ep, defaults, feats)
         if pending and pending_bytes + table.nbytes > limit:
             flush()
         row = {"episode_index": ep_i, "tasks": [ep.task], "length": n,
@@ -243,7 +243,7 @@ def _write_data_files(stage: Path, episodes: list[Episode], feats: dict, cfg: Ex
                "dataset_from_index": global_index, "dataset_to_index": global_index + n,
                "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
         for k, frames in {**{k: ep.frames[k] for k in feats}, **defaults}.items():
-            for stat, v in _stats(frames).items():
+            for stat, v in feature_stats(frames).items():
                 row[f"stats/{k}/{stat}"] = v
         ep_rows.append(row)
         all_defaults.append(defaults)
@@ -262,10 +262,10 @@ def _write_meta(stage: Path, episodes: list[Episode], feats: dict, ep_rows: list
     ep_path = stage / EPISODES_PATH.format(chunk_index=0, file_index=0)
     ep_path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(pa.Table.from_pylist(ep_rows), ep_path)
-    tasks = list(_task_index(episodes))
+    tasks = list(task_index_of(episodes))
     pq.write_table(_tasks_table(tasks), stage / "meta" / "tasks.parquet")
-    stats = {k: _stats(np.concatenate([np.asarray(ep.frames[k]) for ep in episodes])) for k in feats}
-    stats.update({k: _stats(v) for k, v in defaults.items()})
+    stats = {k: feature_stats(np.concatenate([np.asarray(ep.frames[k]) for ep in episodes])) for k in feats}
+    stats.update({k: feature_stats(v) for k, v in defaults.items()})
     atomic_write_json(stage / "meta" / "stats.json", stats)
     info = {
         "codebase_version": CODEBASE_VERSION,
@@ -296,7 +296,8 @@ class LoadedDataset:
     tasks: list[str]
 
 
-def _read_info(root: Path) -> dict:
+def read_info(root: Path, version: str = CODEBASE_VERSION) -> dict:
+    """meta/info.json of a dataset of `version`, checked: version, totals, and every feature's dtype and shape."""
     path = root / "meta" / "info.json"
     try:
         info = json.loads(path.read_text())
@@ -306,9 +307,8 @@ def _read_info(root: Path) -> dict:
         raise LeRobotExportError(f"{path}: not JSON ({exc})") from None
     if not isinstance(info, dict):
         raise LeRobotExportError(f"{path}: expected a JSON object, got {type(info).__name__}")
-    if info.get("codebase_version") != CODEBASE_VERSION:
-        raise LeRobotExportError(f"{path}: codebase_version {info.get('codebase_version')!r}, "
-                                 f"expected {CODEBASE_VERSION!r}")
+    if info.get("codebase_version") != version:
+        raise LeRobotExportError(f"{path}: codebase_version {info.get('codebase_version')!r}, expected {version!r}")
     for key, typ in (("features", dict), ("total_frames", int), ("total_episodes", int)):
         if not isinstance(info.get(key), typ):
             raise LeRobotExportError(f"{path}: field {key!r} is {info.get(key)!r}, expected a {typ.__name__}")
@@ -321,7 +321,7 @@ def _read_info(root: Path) -> dict:
     return info
 
 
-def _read_parquet(path: Path) -> pa.Table:
+def read_parquet(path: Path) -> pa.Table:
     try:
         return pq.read_table(path)
     except FileNotFoundError:
@@ -330,7 +330,7 @@ def _read_parquet(path: Path) -> pa.Table:
         raise LeRobotExportError(f"{path}: not a readable parquet file ({exc})") from None
 
 
-def _feature_array(table: pa.Table, k: str, spec: dict) -> np.ndarray:
+def feature_array(table: pa.Table, k: str, spec: dict) -> np.ndarray:
     col = table.column(k).combine_chunks()
     if spec["shape"] == [1]:
         arr = col.to_numpy(zero_copy_only=False)
@@ -346,27 +346,27 @@ def _feature_array(table: pa.Table, k: str, spec: dict) -> np.ndarray:
 def read_lerobot_v3(root: str | os.PathLike) -> LoadedDataset:
     """Read a v3.0 dataset back with pyarrow and check it against its own metadata (named errors throughout)."""
     root = Path(root)
-    info = _read_info(root)
+    info = read_info(root)
     feats = info["features"]
     files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
     if not files:
         raise LeRobotExportError(f"no data/chunk-*/file-*.parquet under {root}")
     try:
-        table = pa.concat_tables([_read_parquet(f) for f in files])
+        table = pa.concat_tables([read_parquet(f) for f in files])
     except pa.ArrowInvalid as exc:
         raise LeRobotExportError(f"{root}/data: the data files have different schemas ({exc})") from None
     missing = set(feats) - set(table.column_names)
     if missing:
         raise LeRobotExportError(f"{root}/data: the data files lack feature columns {sorted(missing)} "
                                  "that meta/info.json declares")
-    frames = {k: _feature_array(table, k, spec) for k, spec in feats.items()}
+    frames = {k: feature_array(table, k, spec) for k, spec in feats.items()}
     if "index" not in frames or "episode_index" not in frames:
         raise LeRobotExportError(f"{root}/meta/info.json: features lack LeRobot's default 'index' / "
                                  "'episode_index' columns")
     if len(table) != info["total_frames"] or not np.array_equal(frames["index"], np.arange(len(table))):
         raise LeRobotExportError(f"{root}: {len(table)} rows / index column inconsistent with total_frames "
                                  f"{info['total_frames']}")
-    episodes = _read_parquet(root / EPISODES_PATH.format(chunk_index=0, file_index=0)).to_pylist()
+    episodes = read_parquet(root / EPISODES_PATH.format(chunk_index=0, file_index=0)).to_pylist()
     if len(episodes) != info["total_episodes"]:
         raise LeRobotExportError(f"{root}: {len(episodes)} episode rows, info.json says {info['total_episodes']}")
     for ep in episodes:
@@ -378,7 +378,7 @@ def read_lerobot_v3(root: str | os.PathLike) -> LoadedDataset:
         sel = frames["episode_index"][lo:hi]
         if len(sel) != length or not np.all(sel == idx):
             raise LeRobotExportError(f"{root}: episode {idx}: row range {lo}:{hi} does not match its frames")
-    tasks_table = _read_parquet(root / "meta" / "tasks.parquet")
+    tasks_table = read_parquet(root / "meta" / "tasks.parquet")
     if "task" not in tasks_table.column_names:
         raise LeRobotExportError(f"{root}/meta/tasks.parquet: no 'task' column")
     return LoadedDataset(info, frames, episodes, tasks_table.column("task").to_pylist())

@@ -41,6 +41,16 @@ def test_lerobot_export_writes_a_dataset_and_replaces_only_its_own(tmp_path, cap
     assert back.info["total_episodes"] == 3 and back.info["features"]["action"]["dtype"] == "int64"
 
 
+def test_lerobot_export_v21_for_openpi(tmp_path, capsys):
+    from vla_adapter.lerobot_v21 import read_lerobot_v21
+
+    out = tmp_path / "ds21"
+    assert main(["lerobot-export", "--task", "fries", "--episodes", "2", "--out", str(out), "--format", "v2.1"]) == 0
+    assert "LeRobot v2.1 dataset" in capsys.readouterr().out
+    back = read_lerobot_v21(out)
+    assert back.info["fps"] == 10 and back.info["features"]["action"]["shape"] == [5]
+
+
 def test_lerobot_export_refuses_a_foreign_directory(tmp_path, capsys):
     home = tmp_path / "home"
     home.mkdir()
