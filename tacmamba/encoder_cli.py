@@ -6,13 +6,9 @@ import json
 import time
 from pathlib import Path
 
-import torch
-
 from tacbase.cli_runner import add_quiet, bounded_float, bounded_int
 
 from .config import EncoderConfig
-from .encoder import TacMambaEncoder
-from .model_cost import step_cost
 
 MAX_DEMO_SECONDS = 3600.0   # one hour of 100 Hz ticks streamed through eager torch: about a minute
 
@@ -33,9 +29,11 @@ def add_parser(subparsers) -> None:
     pd.set_defaults(func=cmd_demo)
 
 
-def encoder_info(encoder: TacMambaEncoder) -> dict:
+def encoder_info(encoder) -> dict:
     """Sizes and per-tick costs of `encoder`: parameters, MACs, state bytes, feature dim, slowest time constant
     (ticks and seconds)."""
+    from .model_cost import step_cost
+
     cfg = encoder.config
     cost = step_cost(cfg)
     tau = encoder.slowest_time_constant_ticks()
@@ -54,6 +52,10 @@ def encoder_info(encoder: TacMambaEncoder) -> dict:
 
 
 def cmd_info(args) -> int:
+    import torch
+
+    from .encoder import TacMambaEncoder
+
     cfg = EncoderConfig.load(args.config) if args.config else EncoderConfig()
     torch.manual_seed(args.seed)
     info = encoder_info(TacMambaEncoder(cfg))
@@ -72,8 +74,10 @@ def cmd_info(args) -> int:
     return 0
 
 
-def demo_force_trace(seconds: float, rate_hz: float, seed: int = 0) -> torch.Tensor:
+def demo_force_trace(seconds: float, rate_hz: float, seed: int = 0):
     """A built-in 1-D force trace, (round(seconds * rate_hz),) float32 [N]: idle with noise, then two presses."""
+    import torch
+
     g = torch.Generator().manual_seed(seed)
     n = int(round(seconds * rate_hz))
     t = torch.arange(n) / rate_hz
@@ -84,6 +88,10 @@ def demo_force_trace(seconds: float, rate_hz: float, seed: int = 0) -> torch.Ten
 
 
 def cmd_demo(args) -> int:
+    import torch
+
+    from .encoder import TacMambaEncoder
+
     cfg = EncoderConfig()
     torch.manual_seed(args.seed)
     encoder = TacMambaEncoder(cfg).eval()

@@ -12,11 +12,11 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from tactile_data.task_generators import TASKS
 
-from .baselines import BASELINES, build_baseline
 from .config import REVIN_MODES, ConfigError, EncoderConfig
-from .encoder import TacMambaEncoder
 
-MODELS = ("tacmamba", *BASELINES)
+# the keys of tacmamba.baselines.BASELINES, named here so that a recipe is validated without importing torch
+BASELINE_NAMES = ("cnn1d", "lstm", "bilstm", "transformer", "transformer_kv")
+MODELS = ("tacmamba", *BASELINE_NAMES)
 NON_CAUSAL = ("bilstm",)
 
 MAX_WINDOW_TICKS = 100_000       # one training or evaluation window: 1000 s at 100 Hz
@@ -207,6 +207,9 @@ def build_model(cfg: TrainConfig):
 
     Every model maps force (B, L, C) [N] to per-tick features (B, L, feature_dim).
     """
+    from .baselines import build_baseline
+    from .encoder import TacMambaEncoder
+
     if cfg.model == "tacmamba":
         return TacMambaEncoder(cfg.encoder_config())
     model = build_baseline(cfg.model, **dict(cfg.baseline_kwargs))

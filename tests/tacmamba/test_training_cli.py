@@ -167,3 +167,20 @@ def test_subprocess_smoke(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 3 and r.stderr.startswith("error:") and "no such file" in r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_data_commands_do_not_import_torch(tmp_path):
+    """`tacmamba data ...` and recipe validation stay torch-free (the torch modules load on first use)."""
+    code = ("import sys\nfrom tacmamba.cli import main\nfrom tacmamba.train_config import TrainConfig\n"
+            f"assert main(['data', 'generate', '--ticks', '600', '--out', {str(tmp_path / 'r.npz')!r}]) == 0\n"
+            f"assert main(['data', 'check', {str(tmp_path)!r}]) == 0\nTrainConfig(window_ticks=600)\n"
+            "assert 'torch' not in sys.modules, 'torch was imported'\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+def test_baseline_names_match_the_baselines():
+    from tacmamba.baselines import BASELINES
+    from tacmamba.train_config import BASELINE_NAMES
+
+    assert tuple(BASELINES) == BASELINE_NAMES
