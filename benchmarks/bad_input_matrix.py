@@ -88,8 +88,8 @@ def make_fixtures(root: Path) -> Fixtures:
     fx = Fixtures(root)
     steps = [
         ("tacmamba", "demo", "--seconds", "1", "--out", str(root / "encoder")),
-        ("encoder_export", "--checkpoint", str(fx.ckpt), "--out", str(root / "export"), "--ticks", "300",
-         "--calib-streams", "2", "--calib-ticks", "600", "--eval-episodes", "1", "--eval-ticks", "300"),
+        ("encoder_export", "--checkpoint", str(fx.ckpt), "--out", str(root / "export"), "--ticks", "500",
+         "--calib-streams", "2", "--calib-ticks", "600", "--eval-episodes", "1", "--eval-ticks", "500"),
     ]
     for args in steps:
         code, err, _ = _run(args, root, timeout=900)
