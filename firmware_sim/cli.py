@@ -299,7 +299,9 @@ def _count_on_board_binary(binary: Path, image, xq, expected, ticks: int = 100) 
     if not have_unicorn():
         return None
     n = min(ticks, len(xq))
-    return count_instructions(binary, xq[:n], expected[:n], ReferenceTickKernel(image).to_wire)
+    counts = count_instructions(binary, xq[:n], expected[:n], ReferenceTickKernel(image).to_wire)
+    counts["binary"] = "project/build/firmware.bin"          # relative to --out (the staging path moves)
+    return counts
 
 
 def _adc_config(args):

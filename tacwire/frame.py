@@ -212,6 +212,7 @@ COUNTER_NAMES = (
     "commands",              # commands carried out
     "tx_frames_dropped",     # frames not sent because the TX ring was full
     "samples_dropped",       # replay input: samples refused because the sample queue was full
+    "stack_used_bytes",      # stack high-water mark since boot (painted RAM below the stack that was touched)
 )
 
 

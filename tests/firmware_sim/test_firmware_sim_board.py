@@ -102,6 +102,7 @@ def test_hil_replay_is_bit_exact_on_every_tick(tiny_path, tmp_path):
     assert report["mismatched_ticks"] == 0 and report["crc_errors"] == 0 and report["qemu_machine"] == "netduinoplus2"
     dev = report["device_counters"]
     assert dev["state_frames_sent"] == 150 and dev["rx_crc_errors"] == 0 and dev["samples_dropped"] == 0
+    assert 0 < dev["stack_used_bytes"] < 16 * 1024
     assert report["firmware_sizes_bytes"]["text"] > 0
     uni = report["unicorn_on_same_binary"]
     assert uni["bit_exact_vs_reference"] is True and uni["instructions_per_tick_max"] > 0

@@ -23,6 +23,9 @@ int uart_read(uint8_t *byte);
 /* Bytes lost because the RX ring was full (read and cleared). */
 uint32_t uart_take_rx_overflow(void);
 
+/* Bytes of stack used since boot: the painted RAM between .bss and the top of the stack that was touched. */
+uint32_t stack_used_bytes(void);
+
 void adc_init(void);
 /* One software-triggered conversion of ADC1 channel 0 (PA0): the 12-bit code. */
 int32_t adc_read(void);

@@ -59,6 +59,7 @@ static void send_state(uint64_t time_us) {
 static void send_counters(uint32_t seq) {
     counters[CNT_RX_OVERFLOW_BYTES] += uart_take_rx_overflow();
     counters[CNT_COMMANDS]++;
+    counters[CNT_STACK_USED_BYTES] = stack_used_bytes();
     size_t n = tw_encode_counters(frame_buf, sizeof(frame_buf), seq, last_time_us, generation, stream, counters,
                                   FW_N_COUNTERS);
     if (!n || !uart_write(frame_buf, n)) counters[CNT_TX_FRAMES_DROPPED]++;

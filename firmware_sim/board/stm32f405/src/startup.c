@@ -7,6 +7,7 @@
 
 extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
 int main(void);
+#define STACK_PAINT 0xA5A5A5A5u
 void SysTick_Handler(void);
 void USART1_IRQHandler(void);
 
@@ -28,12 +29,22 @@ void Reset_Handler(void) {
     uint32_t *src = &_sidata;
     for (uint32_t *dst = &_sdata; dst < &_edata;) *dst++ = *src++;
     for (uint32_t *dst = &_sbss; dst < &_ebss;) *dst++ = 0u;
+    /* paint the free RAM below the stack so that stack_used_bytes() can find the high-water mark */
+    uint32_t *sp;
+    __asm volatile("mov %0, sp" : "=r"(sp));
+    for (uint32_t *p = &_ebss; p < sp - 16; p++) *p = STACK_PAINT;
     /* CP10/CP11 full access: the build uses the hard-float ABI (the kernel itself has no float code) */
     SCB_CPACR |= 0xFu << 20;
     __asm volatile("dsb\n isb");
     main();
     for (;;) {
     }
+}
+
+uint32_t stack_used_bytes(void) {
+    const uint32_t *p = &_ebss;
+    while (p < &_estack && *p == STACK_PAINT) p++;
+    return (uint32_t)((uintptr_t)&_estack - (uintptr_t)p);
 }
 
 /* An unexpected exception stops the board; the host sees the state frames stop and reports it. */
