@@ -65,9 +65,14 @@ def test_project_tree_builds_with_make_alone(tiny_project, tmp_path):
     assert (copy / "build" / "firmware.elf").is_file() and (copy / "build" / "firmware.bin").is_file()
 
 
-def test_project_refuses_an_unknown_board(tiny_path, tmp_path, capsys):
+def test_project_refuses_an_unknown_board_and_a_truncated_image(tiny_path, tmp_path, capsys):
     assert main(["project", "--image", str(tiny_path), "--board", "stm32f999", "--out", str(tmp_path / "p")]) == 3
     assert "unknown board" in capsys.readouterr().err and not (tmp_path / "p").exists()
+    cut = tmp_path / "cut.fwimg"
+    cut.write_bytes(tiny_path.read_bytes()[:100])
+    assert main(["project", "--image", str(cut), "--out", str(tmp_path / "p")]) == 3
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "cut.fwimg" in err and not (tmp_path / "p").exists()
 
 
 def test_hil_refuses_bad_input_before_starting_qemu(tiny_path, tmp_path, capsys, monkeypatch):
