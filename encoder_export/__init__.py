@@ -1,13 +1,10 @@
 """Export stage: the TacMamba step as ONNX (fp32; the int16x8 integer graph, bit-exact with the firmware; a
-float-QDQ variant), the firmware image and its C header, and a parity report.
+float-QDQ variant), the firmware image and its C header, and a parity report (`python -m encoder_export`).
 
 Data flows one way: tacmamba (encoder) -> encoder_export -> firmware_sim, with the integer step's spec,
 kernels and image format in `integer_step` below both. Nothing here imports firmware_sim.
 """
 
-from integer_step.image_format import FirmwareImage, read_image, write_image
+from .errors import ExportError, ProfileError
 
-from .errors import ExportError, ImageFormatError, ProfileError, QuantizationError
-
-__all__ = ["ExportError", "FirmwareImage", "ImageFormatError", "ProfileError", "QuantizationError", "read_image",
-           "write_image"]
+__all__ = ["ExportError", "ProfileError"]

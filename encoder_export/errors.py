@@ -1,15 +1,13 @@
 """Error types of the export stage. Every message names the file, field or tensor and the offending value.
 
-`ImageFormatError` and `QuantizationError` belong to the integer-step family below this package and are
-re-exported here; all derive from tacbase's ToolkitError, so the CLI reports each as one `error:` line.
+Image and quantization errors belong to the integer-step family below this package
+(`integer_step.errors.ImageFormatError`, `QuantizationError`); all derive from tacbase's ToolkitError, so the CLI
+reports each as one `error:` line.
 """
 
 from __future__ import annotations
 
-from integer_step.errors import ImageFormatError, QuantizationError
 from tacbase.errors import ToolkitError
-
-__all__ = ["ExportError", "ImageFormatError", "ProfileError", "QuantizationError"]
 
 
 class ExportError(ToolkitError, RuntimeError):

@@ -17,14 +17,14 @@ import numpy as np
 from integer_step.errors import QuantizationError
 from integer_step.fixed_point import quantize_multiplier, quantize_multipliers
 from integer_step.image_format import FirmwareImage
-from integer_step.image_layout import LAYER_SCALES, SPEC_VERSION, act_scale, image_meta
+from integer_step.image_layout import LAYER_SCALES, SPEC_VERSION, image_meta
 from integer_step.lut import LN2, exp2_table, log1px_table, sigmoid_table
 from tacmamba.config import EncoderConfig
 from tacmamba.encoder import TacMambaEncoder
 
 from .firmware_profile import FirmwareProfile, check_config
 
-__all__ = ["SPEC_VERSION", "act_scale", "image_encoder_config", "image_meta", "quantize_encoder"]
+__all__ = ["image_encoder_config", "quantize_encoder"]
 
 ACT_MAX = 32767.0
 INPUT_FRAC_BITS = 12
