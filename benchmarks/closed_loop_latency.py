@@ -20,7 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tacbase.atomic_output import atomic_write_json  # noqa: E402
 from tacbase.cli_runner import add_quiet, bounded_float, bounded_int, run  # noqa: E402
-from vla_adapter.closed_loop_demo import MAX_POLICY_STEPS, DemoConfig, run_demo  # noqa: E402
+from vla_adapter.closed_loop_demo import run_demo  # noqa: E402
+from vla_adapter.demo_config import MAX_POLICY_STEPS, DemoConfig  # noqa: E402
 from vla_adapter.errors import VlaAdapterError  # noqa: E402
 
 TICKS_PER_POLICY_STEP = 100  # one policy step per second at the 100 Hz device rate

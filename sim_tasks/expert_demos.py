@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_tasks.errors import SimTaskError
-from tactile_data.phase_segmentation import segment_index, segment_phases
 
 MAX_DEMOS = 10_000  # demonstrations per recording; the force streams alone take n x max_steps x ticks x 4 bytes
 
@@ -55,6 +54,9 @@ def record_expert_demos(task, n: int, seed: int) -> ExpertDemos:
     """Record `n` scripted-expert demonstrations of `task` (a ``sim_tasks`` simulator), seeded by `seed`."""
     if not (isinstance(n, (int, np.integer)) and 1 <= n <= MAX_DEMOS):
         raise SimTaskError(f"demonstrations: {n!r} is outside 1..{MAX_DEMOS}")
+    # scipy (the segmentation's filters) costs ~2 s to import: only recording needs it, not a command line's --help
+    from tactile_data.phase_segmentation import segment_index, segment_phases
+
     init = np.arange(n) + 1_000_000 * (seed + 1)
     vis, prop = task.reset(init, init + 500_000)
     V, P, A, F, alive = [vis], [prop], [], [], []

@@ -13,7 +13,7 @@ import sys
 from sim_tasks import MAX_DEMOS, TASKS
 from tacbase.cli_runner import add_quiet, bounded_float, bounded_int, run
 from tacbase.errors import EXIT_USAGE
-from vla_adapter.closed_loop_demo import MAX_POLICY_STEPS, DemoConfig
+from vla_adapter.demo_config import MAX_POLICY_STEPS, DemoConfig
 from vla_adapter.errors import VlaAdapterError
 from vla_adapter.monitor.cli_command import add_parser as add_monitor_parser
 
