@@ -74,16 +74,25 @@ def prepare_run_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
             raise OutputError(f"--out {out}: holds the output of {m.get('command')!r}, not of a training run")
         return
     m = read_manifest(out)
-    if m is not None and m.get("command") == COMMAND and not overwrite:
-        state = "a finished" if m.get("complete") else "an interrupted"
+    legacy = m is None and _is_run_without_manifest(out)
+    if (legacy or (m is not None and m.get("command") == COMMAND)) and not overwrite:
+        state = "an earlier" if legacy else "a finished" if m.get("complete") else "an interrupted"
         raise OutputError(f"--out {out}: holds {state} training run; pass --resume to continue it, --overwrite "
                           "to replace it, or choose another directory")
-    check_output_dir(out, COMMAND, overwrite=overwrite)
-    if m is not None:
-        for name in {*m.get("files", {}), *RUN_FILES, MANIFEST_NAME}:
+    if not legacy:
+        check_output_dir(out, COMMAND, overwrite=overwrite)
+    if m is not None or legacy:
+        for name in {*(m or {}).get("files", {}), *RUN_FILES, MANIFEST_NAME}:
             p = out / name
             if p.is_file() and p.resolve().is_relative_to(out.resolve()):
                 p.unlink()
+
+
+def _is_run_without_manifest(out: Path) -> bool:
+    """A directory that a training run wrote before runs carried a manifest: encoder.ckpt and nothing but run files."""
+    if not (out / "encoder.ckpt").is_file():
+        return False
+    return all(p.name in RUN_FILES for p in out.iterdir())
 
 
 def run_train(args) -> int:

@@ -184,3 +184,14 @@ def test_baseline_names_match_the_baselines():
     from tacmamba.train_config import BASELINE_NAMES
 
     assert tuple(BASELINES) == BASELINE_NAMES
+
+
+def test_a_run_written_before_manifests_needs_overwrite_and_is_replaced(trained_run, tmp_path, capsys):
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("encoder.ckpt", "train_log.json", "loss_curves.png"):
+        (old / name).write_bytes((trained_run / name).read_bytes())
+    assert main(["train", "--out", str(old), *TRAIN]) == 3
+    assert "holds an earlier training run" in capsys.readouterr().err
+    assert main(["train", "--out", str(old), *TRAIN, "--overwrite"]) == 0
+    assert read_manifest(old)["complete"]
