@@ -2,8 +2,9 @@
 with a parity report; or `--verify-image F` to check a firmware image.
 
 Exit codes (tacbase.cli_runner): 0 ok; 1 a check failed (the integer ONNX graph not bit-exact with the integer
-kernel, the fp32 ONNX off its target, or `--verify-image` rejected the image); 2 usage; 3 bad input (the
-checkpoint, the config, an --out that is not an earlier export); 130 interrupted (earlier outputs intact).
+kernel, the fp32 ONNX more than 1e-4 off the torch step, or `--verify-image` rejected the image); 2 usage;
+3 bad input (the checkpoint, the config, an --out that is not an earlier export); 130 interrupted (earlier
+outputs intact).
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def export(args) -> int:
           f"{rep['firmware_image']['crc32']}), tacmamba_weights.h, export_report.json")
     ver = rep["verification"]
     if not ver["ok"]:
-        failed = [k for k, v in ver.items() if k != "ok" and not v]
+        failed = [k for k in ("integer_onnx_bit_exact", "fp32_parity") if not ver[k]]
         print(f"check failed: {', '.join(failed)} (see export_report.json)", file=sys.stderr)
         return 1
     return 0

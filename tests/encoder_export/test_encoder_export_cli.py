@@ -70,7 +70,8 @@ def test_cli_writes_contract_files(tmp_path, capsys):
     assert "DequantizeLinear" in rep["onnx"]["int8"]["ops"] and "Sigmoid" not in rep["onnx"]["int8"]["ops"]
     lsb = rep["onnx"]["int8"]["vs_integer_kernel_lsb"]
     assert lsb["feature_lsb"]["max"] == 0 and lsb["state_lsb"]["max"] == 0       # bit-exact with the firmware
-    assert rep["verification"] == {"integer_onnx_bit_exact": True, "fp32_within_target": True, "ok": True}
+    assert rep["verification"] == {"integer_onnx_bit_exact": True, "fp32_parity": True, "fp32_within_target": True,
+                                   "ok": True}
     choice = rep["onnx"]["int8"]["ssm_state_bits_choice"]                     # the default width is "auto"
     assert choice["requested"] == "auto" and choice["chosen"] == rep["onnx"]["int8"]["ssm_state_bits"] in (16, 32)
     assert "int16 state rel. error" in choice["reason"]
@@ -177,3 +178,23 @@ def test_cli_bad_input_is_a_clear_error(tmp_path, case, capsys):
     assert rc == rc_expected
     assert needle in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_failed_parity_check_exits_1_after_writing(tmp_path, monkeypatch, capsys):
+    import encoder_export.export as ex
+
+    real = ex.onnx_vs_kernel_lsb
+
+    def one_lsb_off(*a, **k):
+        res = real(*a, **k)
+        res["feature_lsb"]["max"] = 1
+        return res
+
+    monkeypatch.setattr(ex, "onnx_vs_kernel_lsb", one_lsb_off)
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(TINY.to_json())
+    out = tmp_path / "out"
+    assert main(["--config", str(cfg), "--out", str(out), "--ssm-state-bits", "16", *SHORT]) == 1
+    assert "check failed: integer_onnx_bit_exact" in capsys.readouterr().err
+    rep = json.loads((out / "export_report.json").read_text())
+    assert rep["verification"]["ok"] is False and rep["onnx"]["int8"]["ssm_state_bits_choice"]["requested"] == 16
