@@ -13,8 +13,6 @@ sizes, so the band holds every measured size. Every figure from here is an estim
 
 from __future__ import annotations
 
-from tacmamba.model_cost import step_cost
-
 from .errors import FirmwareSimError
 
 SOURCE = "estimate"
@@ -52,7 +50,8 @@ MAX_RELATIVE_RESIDUAL: dict[str, dict[str, float]] = {
 
 def features(config: dict) -> dict[str, int]:
     """The estimate's regressors from an image header config (firmware image CONFIG_FIELDS words)."""
-    from tacmamba.config import EncoderConfig
+    from tacmamba.config import EncoderConfig  # (imports torch: only when an estimate is needed)
+    from tacmamba.model_cost import step_cost
 
     cfg = EncoderConfig(d_model=int(config["d_model"]), n_layers=int(config["n_layers"]),
                         d_state=int(config["d_state"]), d_conv=int(config["d_conv"]),
