@@ -1,7 +1,8 @@
 """Export simulated expert demonstrations as a LeRobot v3.0 (or v2.1) dataset with the tactile state as a feature.
 
 One LeRobot frame per policy step (fps = sensor rate / ticks_per_step = 10 Hz):
-``observation.visual`` (camera feature), ``observation.state`` (proprioception),
+``observation.images.camera`` (a 32 x 32 RGB frame drawn from the camera feature, a LeRobot image feature),
+``observation.visual`` (the camera feature vector), ``observation.state`` (proprioception),
 ``observation.tactile_state`` (frozen encoder feature h_t at the decision tick),
 ``observation.tactile_valid`` (False before the first force tick), ``observation.phase_segment``
 (Stage-1 segmentation index, what Phase-Uniform Sampling draws from) and ``action``: by default a float32
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from sim_tasks import TASK_TEXT, make_task, record_expert_demos
+from sim_tasks.render import render_frames
 from tacbase.atomic_output import check_output_dir, check_writable_dir, refuse_output_onto_inputs
 from vla_adapter.demo_features import DemoFeatures, embed_demos
 from vla_adapter.errors import LeRobotExportError
@@ -47,6 +49,7 @@ def demo_episodes(task_name: str, features: DemoFeatures, action_names: tuple[st
     for i in range(len(d.segments)):
         sl = d.rows(i)
         episodes.append(Episode(task=TASK_TEXT[task_name], frames={
+            "observation.images.camera": render_frames(task_name, d.vis[sl]),
             "observation.visual": d.vis[sl],
             "observation.state": d.prop[sl],
             "observation.tactile_state": features.h[sl],

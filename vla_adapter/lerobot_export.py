@@ -24,6 +24,7 @@ exporter wrote, never a directory of anything else.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from collections.abc import Iterable
@@ -54,6 +55,7 @@ DEFAULT_FEATURES = {
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 QUANTILE_NAMES = ("q01", "q10", "q50", "q90", "q99")
 STAT_NAMES = ("min", "max", "mean", "std", "count", *QUANTILE_NAMES)  # in meta/stats.json for every feature
+IMAGE_NAMES = ["height", "width", "channels"]
 # Integer columns keep their width (a uint8 feature stays uint8, as LeRobot's own writer keeps it).
 _INTS = ("int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64")
 _NUMPY = {"float32": np.float32, "float64": np.float64, "bool": np.bool_, **{n: np.dtype(n).type for n in _INTS}}
@@ -102,7 +104,25 @@ def _dtype_name(arr: np.ndarray, key: str) -> str:
     raise LeRobotExportError(f"feature {key!r}: unsupported dtype {arr.dtype} (expected bool, an integer or a float)")
 
 
+def _spec_of(arr: np.ndarray, key: str, names) -> dict:
+    """The info.json feature of frames `arr`: (T,) or (T, n) numbers, or (T, H, W, 3) uint8 camera images."""
+    if arr.ndim == 4:
+        if arr.dtype != np.uint8 or arr.shape[-1] != 3:
+            raise LeRobotExportError(f"feature {key!r}: image frames must be (T, H, W, 3) uint8, got {arr.shape} "
+                                     f"{arr.dtype}")
+        return {"dtype": "image", "shape": [int(d) for d in arr.shape[1:]], "names": IMAGE_NAMES}
+    if arr.ndim not in (1, 2):
+        raise LeRobotExportError(f"feature {key!r}: frames must be (T,), (T, n) or (T, H, W, 3) images, "
+                                 f"got {arr.shape}")
+    shape = [1] if arr.ndim == 1 else [int(arr.shape[1])]
+    if names is not None and len(names) != shape[0]:
+        raise LeRobotExportError(f"feature {key!r}: {len(names)} names for shape {shape}")
+    return {"dtype": _dtype_name(arr, key), "shape": shape, "names": names}
+
+
 def episode_features(episodes: list[Episode]) -> dict[str, dict]:
+    """The features of `episodes` (the first episode's, which every other must match), checked: names, lengths,
+    shapes, dtypes, finiteness."""
     if not episodes:
         raise LeRobotExportError("no episodes to export")
     first = episodes[0]
@@ -110,14 +130,7 @@ def episode_features(episodes: list[Episode]) -> dict[str, dict]:
     for key, arr in first.frames.items():
         if key in DEFAULT_FEATURES:
             raise LeRobotExportError(f"feature {key!r} is reserved (written by the exporter)")
-        arr = np.asarray(arr)
-        if arr.ndim not in (1, 2):
-            raise LeRobotExportError(f"feature {key!r}: frames must be (T,) or (T, n), got {arr.shape}")
-        shape = [1] if arr.ndim == 1 else [int(arr.shape[1])]
-        names = first.names.get(key)
-        if names is not None and len(names) != shape[0]:
-            raise LeRobotExportError(f"feature {key!r}: {len(names)} names for shape {shape}")
-        feats[key] = {"dtype": _dtype_name(arr, key), "shape": shape, "names": names}
+        feats[key] = _spec_of(np.asarray(arr), key, first.names.get(key))
     for i, ep in enumerate(episodes):
         if set(ep.frames) != set(feats):
             raise LeRobotExportError(f"episode {i}: features {sorted(ep.frames)} differ from {sorted(feats)}")
@@ -126,8 +139,8 @@ def episode_features(episodes: list[Episode]) -> dict[str, dict]:
             raise LeRobotExportError(f"episode {i}: feature lengths differ or are empty: {lengths}")
         for k, v in ep.frames.items():
             v = np.asarray(v)
-            shape = [1] if v.ndim == 1 else list(v.shape[1:])
-            if shape != feats[k]["shape"] or _dtype_name(v, k) != feats[k]["dtype"]:
+            spec = _spec_of(v, k, feats[k]["names"] if feats[k]["dtype"] != "image" else None)
+            if spec["shape"] != feats[k]["shape"] or spec["dtype"] != feats[k]["dtype"]:
                 raise LeRobotExportError(f"episode {i}, feature {k!r}: shape {v.shape} / dtype {v.dtype} "
                                          f"does not match {feats[k]}")
             if v.dtype.kind == "f" and not np.isfinite(v).all():
@@ -135,13 +148,35 @@ def episode_features(episodes: list[Episode]) -> dict[str, dict]:
     return feats
 
 
+def _png(frame: np.ndarray) -> bytes:
+    image = require_module("PIL.Image", "pip install pillow")
+    buf = io.BytesIO()
+    image.fromarray(frame).save(buf, format="PNG")
+    return buf.getvalue()
+
+
 def _column(arr: np.ndarray, spec: dict) -> pa.Array:
+    if spec["dtype"] == "image":  # LeRobot's (HF datasets') Image: a struct of PNG bytes and a path
+        frames = np.asarray(arr)
+        return pa.StructArray.from_arrays(
+            [pa.array([_png(f) for f in frames], pa.binary()), pa.array([None] * len(frames), pa.string())],
+            names=["bytes", "path"])
     typ = _ARROW[spec["dtype"]]
     flat = pa.array(np.asarray(arr).reshape(-1).astype(_NUMPY[spec["dtype"]]), type=typ)
     if spec["shape"] == [1]:
         return flat
     n = spec["shape"][0]
     return pa.FixedSizeListArray.from_arrays(flat, n)
+
+
+def column_stats(arr: np.ndarray, spec: dict) -> dict[str, list]:
+    """:func:`feature_stats` of a column; camera images per channel on [0, 1], nested (3, 1, 1) as LeRobot
+    keeps image statistics."""
+    if spec["dtype"] != "image":
+        return feature_stats(arr)
+    per_channel = feature_stats(np.asarray(arr).reshape(-1, 3) / 255.0)
+    return {k: v if k == "count" else [[[x]] for x in v] for k, v in
+            {**per_channel, "count": [int(len(arr))]}.items()}
 
 
 def feature_stats(arr: np.ndarray) -> dict[str, list]:
@@ -243,7 +278,7 @@ def _write_data_files(stage: Path, episodes: list[Episode], feats: dict, cfg: Ex
                "dataset_from_index": global_index, "dataset_to_index": global_index + n,
                "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
         for k, frames in {**{k: ep.frames[k] for k in feats}, **defaults}.items():
-            for stat, v in feature_stats(frames).items():
+            for stat, v in column_stats(frames, {**feats, **DEFAULT_FEATURES}[k]).items():
                 row[f"stats/{k}/{stat}"] = v
         ep_rows.append(row)
         all_defaults.append(defaults)
@@ -264,7 +299,7 @@ def _write_meta(stage: Path, episodes: list[Episode], feats: dict, ep_rows: list
     pq.write_table(pa.Table.from_pylist(ep_rows), ep_path)
     tasks = list(task_index_of(episodes))
     pq.write_table(_tasks_table(tasks), stage / "meta" / "tasks.parquet")
-    stats = {k: feature_stats(np.concatenate([np.asarray(ep.frames[k]) for ep in episodes])) for k in feats}
+    stats = {k: column_stats(np.concatenate([np.asarray(ep.frames[k]) for ep in episodes]), feats[k]) for k in feats}
     stats.update({k: feature_stats(v) for k, v in defaults.items()})
     atomic_write_json(stage / "meta" / "stats.json", stats)
     info = {
@@ -313,11 +348,13 @@ def read_info(root: Path, version: str = CODEBASE_VERSION) -> dict:
         if not isinstance(info.get(key), typ):
             raise LeRobotExportError(f"{path}: field {key!r} is {info.get(key)!r}, expected a {typ.__name__}")
     for k, spec in info["features"].items():
-        ok = (isinstance(spec, dict) and spec.get("dtype") in _NUMPY and isinstance(spec.get("shape"), list)
-              and len(spec["shape"]) == 1 and isinstance(spec["shape"][0], int) and spec["shape"][0] >= 1)
+        shape = spec.get("shape") if isinstance(spec, dict) else None
+        dims = 3 if isinstance(spec, dict) and spec.get("dtype") == "image" else 1
+        ok = (isinstance(spec, dict) and (spec.get("dtype") in _NUMPY or dims == 3) and isinstance(shape, list)
+              and len(shape) == dims and all(isinstance(d, int) and d >= 1 for d in shape))
         if not ok:
-            raise LeRobotExportError(f"{path}: features.{k} is {spec!r}, expected "
-                                     f"{{dtype: one of {sorted(_NUMPY)}, shape: [n >= 1]}}")
+            raise LeRobotExportError(f"{path}: features.{k} is {spec!r}, expected {{dtype: one of "
+                                     f"{sorted(_NUMPY)}, shape: [n >= 1]}} or {{dtype: image, shape: [H, W, 3]}}")
     return info
 
 
@@ -330,8 +367,28 @@ def read_parquet(path: Path) -> pa.Table:
         raise LeRobotExportError(f"{path}: not a readable parquet file ({exc})") from None
 
 
+def _decode_images(col, k: str, spec: dict) -> np.ndarray:
+    image = require_module("PIL.Image", "pip install pillow")
+    if not pa.types.is_struct(col.type) or col.type.get_field_index("bytes") < 0:
+        raise LeRobotExportError(f"column {k!r} has type {col.type}, info.json says image")
+    frames = []
+    for i, b in enumerate(col.field("bytes").to_pylist()):
+        try:
+            frames.append(np.asarray(image.open(io.BytesIO(b)).convert("RGB")))
+        except (OSError, TypeError, ValueError) as exc:
+            raise LeRobotExportError(f"column {k!r}, row {i}: not a readable image ({exc})") from None
+    arr = np.stack(frames) if frames else np.zeros((0, *spec["shape"]), np.uint8)
+    if list(arr.shape[1:]) != spec["shape"]:
+        raise LeRobotExportError(f"column {k!r}: images of shape {list(arr.shape[1:])}, info.json says "
+                                 f"{spec['shape']}")
+    return arr
+
+
 def feature_array(table: pa.Table, k: str, spec: dict) -> np.ndarray:
+    """Column `k` as (N, *shape) numbers, or (N, H, W, 3) uint8 decoded images, checked against `spec`."""
     col = table.column(k).combine_chunks()
+    if spec["dtype"] == "image":
+        return _decode_images(col, k, spec)
     if spec["shape"] == [1]:
         arr = col.to_numpy(zero_copy_only=False)
     else:

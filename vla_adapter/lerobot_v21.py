@@ -31,10 +31,10 @@ from vla_adapter.lerobot_export import (
     Episode,
     ExportConfig,
     LoadedDataset,
+    column_stats,
     default_columns,
     episode_features,
     feature_array,
-    feature_stats,
     frame_table,
     pa,
     pq,
@@ -70,8 +70,10 @@ def export_lerobot_v21(root: str | os.PathLike, episodes: list[Episode], config:
             pq.write_table(frame_table(ep, defaults, feats), path)
             ep_rows.append({"episode_index": ep_i, "tasks": [ep.task], "length": n})
             columns = {**{k: ep.frames[k] for k in feats}, **defaults}
+            specs = {**feats, **DEFAULT_FEATURES}
             stat_rows.append({"episode_index": ep_i, "stats": {
-                k: {s: v for s, v in feature_stats(a).items() if s in V21_STATS} for k, a in columns.items()}})
+                k: {s: v for s, v in column_stats(a, specs[k]).items() if s in V21_STATS}
+                for k, a in columns.items()}})
             first += n
         meta = stage / "meta"
         meta.mkdir(parents=True, exist_ok=True)

@@ -109,3 +109,21 @@ def test_bad_parameters_are_named_errors():
         ButtonTaskConfig(max_steps=5)
     with pytest.raises(SimTaskError, match="max_steps"):
         FriesTaskConfig(max_steps=100_000)
+
+
+def test_camera_frames_show_the_arm_moving_and_pressing():
+    from sim_tasks.render import render_frames
+
+    task = ButtonTask()
+    vis, _ = task.reset(np.array([0]), np.array([5]))
+    frames = [render_frames("button", vis)[0]]
+    while not task.done.all():
+        _, vis, _ = task.step(task.expert_action())
+        frames.append(render_frames("button", vis)[0])
+    frames = np.stack(frames)
+    assert frames.shape[1:] == (32, 32, 3) and frames.dtype == np.uint8
+    assert len({f.tobytes() for f in frames}) > 3  # the arm moves and presses
+    fries = render_frames("fries", np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 1.0]], np.float32))
+    assert not np.array_equal(fries[0], fries[1])
+    with pytest.raises(SimTaskError, match="no camera for task 'cloth'"):
+        render_frames("cloth", vis)

@@ -32,6 +32,12 @@ def test_lerobot_export_writes_a_dataset_and_replaces_only_its_own(tmp_path, cap
     action = back.info["features"]["action"]
     assert action["dtype"] == "float32" and action["shape"] == [6] and action["names"][3] == "press"
     assert np.all(back.frames["action"].sum(1) == 1)  # one-hot over the six button actions
+    camera = back.info["features"]["observation.images.camera"]
+    assert camera["dtype"] == "image" and camera["shape"] == [32, 32, 3]
+    from sim_tasks.render import render_frames
+
+    np.testing.assert_array_equal(back.frames["observation.images.camera"],
+                                  render_frames("button", back.frames["observation.visual"]))
     assert read_manifest(out)["command"] == "vla_adapter lerobot-export"
     # a second run needs --overwrite (exit 3, dataset intact), then replaces the dataset whole
     assert main(["lerobot-export", "--episodes", "2", "--out", str(out)]) == 3

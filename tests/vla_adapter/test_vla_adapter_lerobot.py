@@ -151,3 +151,31 @@ def test_integer_dtypes_are_kept(tmp_path):
     back = read_lerobot_v3(root)
     assert back.info["features"]["observation.gripper_code"]["dtype"] == "uint8"
     assert back.frames["observation.gripper_code"].dtype == np.uint8
+
+
+@pytest.mark.parametrize("layout", ["v3.0", "v2.1"])
+def test_camera_images_round_trip_with_channel_stats(tmp_path, layout):
+    from vla_adapter.lerobot_v21 import export_lerobot_v21, read_lerobot_v21
+
+    write, read = {"v3.0": (export_lerobot_v3, read_lerobot_v3), "v2.1": (export_lerobot_v21, read_lerobot_v21)}[layout]
+    rng = np.random.default_rng(1)
+    eps = _episodes(2)
+    for e in eps:
+        e.frames["observation.images.cam"] = rng.integers(0, 256, (len(e.frames["action"]), 8, 12, 3), np.uint8)
+    back = read(write(tmp_path / "ds", eps))
+    assert back.info["features"]["observation.images.cam"] == {"dtype": "image", "shape": [8, 12, 3],
+                                                               "names": ["height", "width", "channels"]}
+    cat = np.concatenate([e.frames["observation.images.cam"] for e in eps])
+    np.testing.assert_array_equal(back.frames["observation.images.cam"], cat)  # PNG: lossless
+    if layout == "v3.0":
+        stats = json.loads((tmp_path / "ds/meta/stats.json").read_text())["observation.images.cam"]
+        assert np.array(stats["mean"]).shape == (3, 1, 1) and np.array(stats["q99"]).shape == (3, 1, 1)
+        np.testing.assert_allclose(np.array(stats["mean"])[:, 0, 0], cat.reshape(-1, 3).mean(0) / 255, rtol=1e-9)
+        assert stats["count"] == [len(cat)]
+
+
+def test_image_frames_must_be_uint8_rgb(tmp_path):
+    eps = _episodes(1)
+    eps[0].frames["observation.images.cam"] = np.zeros((50, 8, 8, 3), np.float32)
+    with pytest.raises(LeRobotExportError, match=r"image frames must be \(T, H, W, 3\) uint8"):
+        export_lerobot_v3(tmp_path / "ds", eps)
