@@ -125,9 +125,11 @@ class ButtonTask:
 
     # -- observations ---------------------------------------------------------------------------
     def over_slot(self) -> np.ndarray:
+        """(B,) bool: the arm is exactly above a button slot."""
         return np.abs(self.x - np.round(self.x)) < 1e-6
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """Camera feature (B, 12) float32 with noise, proprio (B, 1) float32 (commanded depth / 4 mm)."""
         B = self.B
         vis = np.zeros((B, VISUAL_DIM), np.float32)
         onehot = np.zeros((B, 3, 3), np.float32)

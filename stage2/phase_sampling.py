@@ -53,5 +53,6 @@ class StepSampler:
         self.rng = np.random.default_rng(seed)
 
     def sample(self, n: int) -> np.ndarray:
+        """(n,) int64 global step indices drawn with the scheme's probabilities."""
         idx = np.searchsorted(self.cdf, self.rng.random(n) * self.cdf[-1], side="right")
         return np.minimum(idx, self.p.size - 1)

@@ -53,6 +53,7 @@ class ClockOffsetEstimator:
         self._last_device_us: int | None = None
 
     def add(self, device_time_us: int, host_rx_time_s: float) -> None:
+        """One frame: its device timestamp [us] and its host receive time (time.monotonic()) [s]."""
         if self._last_device_us is not None and device_time_us < self._last_device_us:
             self.reset()  # the device rebooted (its clock restarted): earlier samples describe another clock
         self._last_device_us = device_time_us
@@ -66,6 +67,7 @@ class ClockOffsetEstimator:
             self._cur, self._cur_n = None, 0
 
     def reset(self) -> None:
+        """Forget every sample (a new device clock: reboot or reconnect)."""
         self._minima.clear()
         self._cur, self._cur_n, self.frames, self._last_device_us = None, 0, 0, None
 

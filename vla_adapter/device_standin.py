@@ -68,6 +68,7 @@ class RampSource:
         self.encoder_generation = (self.encoder_generation + 1) % (1 << 16)
 
     def next_frame(self, seq: int, device_time_us: int) -> StateFrame:
+        """A frame whose (n,) state is seq % 1000 everywhere, stamped `device_time_us` [us]."""
         return StateFrame.from_float(seq, device_time_us, self.encoder_generation, np.full(self.n, seq % 1000))
 
 
@@ -95,6 +96,7 @@ class WireReplaySource:
         self.generation_offset += 1
 
     def next_frame(self, seq: int, device_time_us: int) -> StateFrame:
+        """Recorded frame `seq` (wrapping), payload bit-exact, re-stamped `device_time_us` [us]."""
         f = self.frames[seq % len(self.frames)]
         gen = (f.encoder_generation + self.generation_offset) % (1 << 16)
         return StateFrame(seq % (1 << 32), device_time_us, gen, f.payload, f.frac_bits)

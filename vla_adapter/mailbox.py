@@ -84,6 +84,7 @@ class StateMailbox:
 
     @property
     def generation(self) -> int:
+        """The mailbox generation (raised by every reconnect or reset)."""
         return self._generation
 
     def publish(self, frame: StateFrame, host_rx_time_s: float | None = None) -> bool:
@@ -121,6 +122,7 @@ class StateMailbox:
             return self._generation
 
     def read(self, now_s: float | None = None) -> MailboxRead:
+        """The newest state with its validity; `now_s`: the read time on time.monotonic()'s clock [s] (default now)."""
         snap = self._snap  # the one load every field below comes from
         gen = self._generation
         if snap is None:

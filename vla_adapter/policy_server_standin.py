@@ -200,6 +200,7 @@ class TactileEchoPolicy(base_policy.BasePolicy):
             x = np.tanh(x @ self._w)
 
     def infer(self, obs: dict) -> dict:
+        """The zero action chunk (H, action_dim) and the echo of the tactile keys (see the class docstring)."""
         self.seen.append(obs)
         if self.compute_ms:
             self._compute()

@@ -117,6 +117,7 @@ class SerialLink:
         self.stop()
 
     def wait_connected(self, timeout_s: float = 2.0) -> bool:
+        """Block until the port is open or `timeout_s` [s] passed; True when connected."""
         return self._connected.wait(timeout_s)
 
     @property
@@ -124,6 +125,7 @@ class SerialLink:
         return self._connected.is_set()
 
     def counters(self) -> dict[str, int]:
+        """Link events and decoder counters (counts since the link was made)."""
         out = dict(self.stats.__dict__)
         out.update(self.decoder.counters.as_dict())
         return out
