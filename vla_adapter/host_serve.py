@@ -12,6 +12,7 @@ the device clock is not the host's.
 
 from __future__ import annotations
 
+import pickle
 import threading
 import time
 from collections.abc import Callable
@@ -72,8 +73,11 @@ def load_projector(path: str | None, state_dim: int, embed_width: int, seed: int
         return proj.eval(), f"seeded random projector {state_dim} -> 1 x {embed_width} (no --projector)"
     try:
         sd = torch.load(path, map_location="cpu", weights_only=True)
-    except (OSError, RuntimeError, ValueError) as exc:
-        raise VlaAdapterError(f"--projector {path}: not a readable torch state dict ({exc})") from None
+    except FileNotFoundError:
+        raise VlaAdapterError(f"--projector {path}: no such file") from None
+    except (OSError, RuntimeError, ValueError, EOFError, pickle.UnpicklingError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise VlaAdapterError(f"--projector {path}: not a readable torch state dict ({first})") from None
     need = ("norm.weight", "fc1.weight", "fc2.weight")
     if not isinstance(sd, dict) or any(k not in sd for k in need):
         raise VlaAdapterError(f"--projector {path}: expected a TactileProjector state dict with {list(need)}")

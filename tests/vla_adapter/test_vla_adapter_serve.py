@@ -72,3 +72,24 @@ def test_clock_offset_and_drift_from_one_way_timestamps():
     assert e.offset_s == pytest.approx(expected, abs=3e-4)
     est.add(0, 99.0)                       # the device rebooted: its clock restarted
     assert est.estimate().frames == 1 and est.estimate().drift_ppm is None
+
+
+def test_a_broken_projector_file_is_named(device, tmp_path, capsys):
+    bad = tmp_path / "projector.pt"
+    bad.write_bytes(b"not a torch file")
+    with PolicyServerStandIn(TactileEchoPolicy(state_dim=16, token_width=64)) as server:
+        assert main(["serve", "--port", device, "--policy-host", "127.0.0.1", "--policy-port", str(server.port),
+                     "--steps", "1", "--projector", str(bad), "--quiet"]) == 3
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: --projector {bad}: not a readable torch state dict") and err.count("\n") == 1
+
+
+def test_policy_server_on_a_busy_port_is_named(capsys):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert main(["policy-server", "--port", str(port)]) == 3
+    assert f"cannot listen on 127.0.0.1:{port}" in capsys.readouterr().err
