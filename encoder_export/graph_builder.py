@@ -1,9 +1,9 @@
 """The small graph-builder base both hand-built ONNX step graphs share: names, constants, nodes, model writing.
 
 `onnx_integer` (the integer graph `step_int8.onnx`) and `onnx_qdq` (the float-QDQ variant) subclass
-`GraphBuilder` with their own primitives. Inside `with g.tick_step(TickStep.X):` every node and
-initializer name starts with `s<number>.`, the step numbers of integer_step.tick_steps that the numpy
-kernels and the generated C use, so a node of the graph can be traced to its step of the spec.
+`GraphBuilder` with their own primitives. Inside `with g.tick_step(TickStep.X):` every node is named
+`n<number>_<Op>_<k>` with the step number of integer_step.tick_steps that the numpy kernels and the generated
+C use (outside a step `n_<Op>_<k>`), so a node of the graph can be traced to its step of the spec.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ class GraphBuilder:
 
     @contextmanager
     def tick_step(self, step: TickStep):
-        """Name everything made inside the block `s<step number>.<base>_<n>`."""
+        """Name the nodes made inside the block `n<step number>_<Op>_<k>`."""
         outer, self.step = self.step, step
         try:
             yield self
@@ -45,8 +45,9 @@ class GraphBuilder:
             self.step = outer
 
     def name(self, base: str) -> str:
+        """A fresh tensor or initializer name `<base>_<k>`."""
         self._n += 1
-        return f"s{int(self.step)}.{base}_{self._n}" if self.step is not None else f"{base}_{self._n}"
+        return f"{base}_{self._n}"
 
     def const(self, arr, base: str = "c", dtype=None) -> str:
         """An initializer holding `arr` (as `dtype`, default `default_dtype` or the array's own); returns its name."""
@@ -64,7 +65,8 @@ class GraphBuilder:
     def op(self, op_type: str, inputs, base: str | None = None, n_out: int = 1, **attrs):
         """Append one node; returns its output name (a list of names when n_out > 1)."""
         outs = [self.name(base or op_type.lower()) for _ in range(n_out)]
-        self.nodes.append(helper.make_node(op_type, list(inputs), outs, name=self.name("n_" + op_type), **attrs))
+        prefix = "n_" if self.step is None else f"n{int(self.step)}_"
+        self.nodes.append(helper.make_node(op_type, list(inputs), outs, name=self.name(prefix + op_type), **attrs))
         return outs[0] if n_out == 1 else outs
 
     def output(self, op_type: str, inputs, out: str, **attrs) -> None:

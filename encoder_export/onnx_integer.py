@@ -336,7 +336,7 @@ def _out_proj(g: IntGraph, S: dict, L: str, tag: str, yg: str, h: str) -> str:
 
 def build_integer_model(image: FirmwareImage) -> onnx.ModelProto:
     """The integer step of `image` (QUANTIZATION.md section 5) as an ONNX model; checked with onnx.checker.
-    Node names start with their tick step's number (`s3.` = TickStep.CONV)."""
+    Node names carry their tick step's number (`n3_Mul_17` is in TickStep.CONV)."""
     validate_image(image, "firmware image")
     c = image.config
     D, E, N, K = c["d_model"], c["d_inner"], c["d_state"], c["d_conv"]

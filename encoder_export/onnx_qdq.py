@@ -229,8 +229,8 @@ def _out_proj(g: QDQGraph, S: dict, L: str, tag: str, s_resid: float, yg: str, h
 
 def build_qdq_model(image: FirmwareImage, float_tensors=()) -> onnx.ModelProto:
     """The QDQ graph of `image`. float_tensors: activation names (e.g. "ssm", "dx", "h0") left in float, for
-    error-budget studies only; the exported model quantizes all of them. Node names start with their tick
-    step's number (`s5.` = TickStep.SCAN)."""
+    error-budget studies only; the exported model quantizes all of them. Node names carry their tick step's
+    number (`n5_Exp_40` is in TickStep.SCAN)."""
     validate_image(image, "firmware image")
     cfg = image_encoder_config(image)
     sc = image_meta(image)["act_scales"]

@@ -1,7 +1,7 @@
 """The numbered steps of one tick, shared by every implementation of the integer step.
 
 The numpy kernels (`reference.py`, `batched.py`), the ONNX builders (`encoder_export.onnx_integer`,
-`encoder_export.onnx_qdq`: node names start with `s<number>.`) and the generated C (`TM_STEP_*` defines in
+`encoder_export.onnx_qdq`: node names `n<number>_<Op>_<k>`) and the generated C (`TM_STEP_*` defines in
 fw_model_data.h and `TM_STEP_MARK(...)` markers in tacmamba_step.c) use these numbers, so a per-step cost
 or a per-step difference means the same code everywhere. Inside a Mamba layer the order is IN_PROJ (after
 the pre-norm, which is a NORM step), CONV, X_PROJ_DELTA, SCAN, GATE, OUT_PROJ.

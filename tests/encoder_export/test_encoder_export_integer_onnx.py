@@ -69,6 +69,9 @@ def test_integer_onnx_contract_and_quantized_boundaries():
     ops = {n.op_type for n in model.graph.node}
     assert {"DequantizeLinear", "Gather", "MatMul", "Mod", "Clip"} <= ops
     assert not ops & {"Sigmoid", "Exp", "Softplus", "Softmax"}        # no float transcendental in the graph
+    from integer_step import TickStep
+
+    assert {n.name.split("_")[0] for n in model.graph.node} >= {f"n{int(s)}" for s in TickStep}   # numbered steps
     int8 = [i for i in model.graph.initializer if i.data_type == T.INT8]
     assert len(int8) >= 1 + 2 * 5                                     # embed + 5 weight tensors per layer
 
