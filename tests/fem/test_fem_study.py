@@ -12,8 +12,8 @@ from tacbase.atomic_output import OutputError, read_manifest, verify_manifest
 MODE_KEYS = {"loads_N", "sensor_force_N", "sensor_pressure_mean_kPa", "sensor_pressure_peak_kPa",
              "sensor_pressure_p95_kPa", "sensor_tension_fraction", "max_displacement_mm", "von_mises_max_kPa",
              "gain_kPa_per_N", "r2", "max_equilibrium_error"}
-# the coarse test mesh: 3 mm (0.5 mm at the sensor face) with the wider 3e-3 envelope, ~4x faster to mesh
-TEST_CONFIG = StudyConfig(edge_length_mm=3.0, mesh_envelope_rel=3e-3)
+# the coarse test mesh: 3 mm (1 mm at the sensor face) with the wider 3e-3 envelope, the sweep's default mesh
+TEST_CONFIG = StudyConfig(edge_length_mm=3.0, sensor_edge_length_mm=1.0, mesh_envelope_rel=3e-3)
 
 
 @pytest.fixture(scope="module")
