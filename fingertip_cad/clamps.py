@@ -18,6 +18,7 @@ from .primitives import box, zcyl, zhex
 
 
 def build_clamp_a(d: FingertipDesign, L: Layout) -> tuple[m3d.Manifold, int]:
+    """clamp_a (under the seat: jaw groove, nut traps, peg holes; mm, frame of ``params``) and its expected genus."""
     c, se = d.clamp, d.seat
     allow = c.print_hole_allowance_mm
     hw = L.clamp_half_width
@@ -41,6 +42,7 @@ def build_clamp_a(d: FingertipDesign, L: Layout) -> tuple[m3d.Manifold, int]:
 
 
 def build_clamp_b(d: FingertipDesign, L: Layout) -> tuple[m3d.Manifold, int]:
+    """clamp_b (outer plate: jaw groove, counterbored bolt holes; mm) and its expected genus."""
     c = d.clamp
     allow = c.print_hole_allowance_mm
     hw = L.clamp_half_width

@@ -70,6 +70,7 @@ def _wall(ok_value: float, needed: float, param: str, value: object, what: str) 
 
 
 def compute_layout(d: FingertipDesign) -> Layout:
+    """Positions (mm, frame of ``params``) shared by every part; ParameterError if a hole would break a wall."""
     b, s, se, p, c, g = d.body, d.sensor, d.seat, d.panels, d.clamp, d.gripper
     allow = c.print_hole_allowance_mm
     seat_top = -s.button_height_mm

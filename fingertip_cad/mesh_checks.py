@@ -83,6 +83,7 @@ def measured_min_wall(solid: m3d.Manifold, tm: trimesh.Trimesh, max_depth_mm: fl
 def check_part(
     solid: m3d.Manifold, expected_genus: int, samples_per_tri: int = 1
 ) -> tuple[PartReport, trimesh.Trimesh]:
+    """Measured report of one part (volume mm^3, watertight, genus vs `expected_genus`, min wall mm) and its mesh."""
     tm = to_trimesh(solid)
     mw, at = measured_min_wall(solid, tm, samples_per_tri=samples_per_tri)
     lo, hi = np.asarray(tm.bounds)

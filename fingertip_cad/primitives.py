@@ -8,6 +8,7 @@ import manifold3d as m3d
 
 
 def box(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float) -> m3d.Manifold:
+    """Axis-aligned box spanning [x0, x1] x [y0, y1] x [z0, z1] (mm)."""
     return m3d.Manifold.cube((x1 - x0, y1 - y0, z1 - z0)).translate((x0, y0, z0))
 
 

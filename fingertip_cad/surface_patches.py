@@ -28,6 +28,7 @@ class Patch:
     normal: np.ndarray
 
     def summary(self) -> dict:
+        """JSON-ready summary: area mm^2, centroid (3,) mm, unit normal (3,), triangle count, role."""
         return {
             "area_mm2": round(float(self.area_mm2), 6),
             "centroid_mm": [round(float(c), 6) for c in self.centroid_mm],

@@ -153,3 +153,27 @@ def test_default_body_is_moderate_and_mesh_is_clean(default_build):
     size = hi - lo
     assert np.all(size > 10) and np.all(size < 30)
     assert default_build.reports["contact_body"].min_triangle_area_mm2 > 1e-6
+
+
+def test_summary_carries_the_fem_contract_version(written):
+    from fingertip_cad.fem_contract import CONTRACT_VERSION, SUMMARY_KEY, contract_version_problem
+
+    s = json.loads((written / "summary.json").read_text())
+    assert s[SUMMARY_KEY]["version"] == CONTRACT_VERSION
+    assert set(s[SUMMARY_KEY]["patch_roles"]) == set(PATCH_ROLES)
+    assert contract_version_problem(s) is None
+    assert "rebuild" in contract_version_problem({"parameters": {}})
+
+
+def test_rebuild_into_its_own_output_replaces_it_whole(tmp_path, capsys):
+    from tacbase.atomic_output import read_manifest, verify_manifest
+
+    out = tmp_path / "cad"
+    for _ in range(2):  # `make demo` run twice
+        assert main(["build", "--out", str(out), "--no-preview", "--quiet"]) == 0
+        assert read_manifest(out)["command"] == "fingertip_cad build" and verify_manifest(out) == []
+        (out / "stale.txt").write_text("left over\n")
+    assert main(["build", "--out", str(out), "--no-preview", "--quiet"]) == 0
+    assert not (out / "stale.txt").exists()  # replaced whole, not merged
+    assert [p.name for p in tmp_path.iterdir()] == ["cad"]  # no staging left behind
+    assert "wrote" in capsys.readouterr().out
