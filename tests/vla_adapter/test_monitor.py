@@ -304,7 +304,7 @@ def _pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
 
 
-def test_page_in_headless_chromium(recording, checkpoint, tmp_path):
+def test_page_in_headless_chromium(recording, checkpoint, tiny_encoder, tmp_path):
     sync_playwright = _browser()
     state, source, server = build_monitor(_args("--replay", str(recording), "--checkpoint", str(checkpoint),
                                                 "--http-port", "0", "--out", str(tmp_path)))
@@ -374,6 +374,28 @@ def test_page_in_headless_chromium(recording, checkpoint, tmp_path):
             server.stop()
             page.wait_for_function("document.getElementById('link-state').textContent === 'monitor offline'")
             assert "retrying" in page.text_content("#ws-state")
+
+            # a device that vanishes: the page says so, and shows it receiving again once the device is back
+            standin = StandinSource(tiny_encoder)
+            state2 = MonitorState(MonitorConfig(), standin.kind, HostEncoder(tiny_encoder, None, "tiny"),
+                                  standin.description)
+            standin.attach(state2)
+            server2 = MonitorServer(state2, port=0).start()
+            standin.start()
+            try:
+                page2 = browser.new_page()
+                page2.on("pageerror", lambda e: errors.append(str(e)))
+                page2.goto(server2.url)
+                badge = "document.getElementById('link-state').textContent"
+                page2.wait_for_function(f"{badge} === 'receiving'")
+                standin.replug(off_s=1.0)
+                page2.wait_for_function(f"{badge} === 'no device' || {badge} === 'stale'")
+                page2.wait_for_function(f"{badge} === 'receiving' && "
+                                        "document.getElementById('reconnects').textContent === '1'")
+                assert "encoder states" in page2.text_content("#trace-note")
+            finally:
+                standin.stop()
+                server2.stop()
             browser.close()
     finally:
         source.stop()
