@@ -279,8 +279,8 @@ class Recorder:
         self._ep = EpisodeBuffer()
         if ep.n == 0:
             return None
-        if cfg.idle_split_s is not None and not ep.had_contact and reason not in ("interrupt", "enter"):
-            return None   # idle force only: nothing was touched
+        if cfg.idle_split_s is not None and not ep.had_contact and reason != "enter":
+            return None   # idle force only: with idle splitting an episode begins at the first contact
         values, valid = ep.arrays()
         force, tick_valid = resample_episode(values, valid, cfg.rate_in_hz)
         if tick_valid.sum() < 2:

@@ -184,6 +184,22 @@ def test_ctrl_c_writes_the_current_episode_incomplete_and_leaves_earlier_ones(tm
     assert not [p for p in out.iterdir() if p.name.startswith(".")]   # no temp file left behind
 
 
+def test_idle_split_cuts_after_idle_force_following_contact(tmp_path, monkeypatch):
+    levels = [0.0] * 50 + [1.0] * 100 + [0.01] * 100 + [2.0] * 100 + [0.0] * 70
+    lines = "".join(f"{x}\n" for x in levels).encode()
+    monkeypatch.setattr(serial_link, "open_port", lambda p, b: ChunkPort([lines[i:i + 512]
+                                                                          for i in range(0, len(lines), 512)]))
+    out = tmp_path / "rec"
+    assert record_main(["--port", "fake", "--out", str(out), "--format", "lines", "--idle-split", "0.5",
+                        "--quiet"]) == 130
+    # each episode: the last 0.5 s of idle before contact, the contact, 0.5 s of idle; the idle tail is not one
+    assert sorted(p.name for p in out.iterdir()) == ["episode_000000.npz", "episode_000001.npz"]
+    a, b = (load_recording(out / f"episode_00000{i}.npz").force_N[:, 0] for i in (0, 1))
+    np.testing.assert_allclose(a, [0.0] * 50 + [1.0] * 100 + [0.01] * 50)
+    np.testing.assert_allclose(b, [0.01] * 50 + [2.0] * 100 + [0.0] * 50, rtol=1e-6)
+    assert read_metadata(out / "episode_000001.npz")["ended_by"] == "idle"
+
+
 def test_a_vanished_port_ends_the_episode_and_the_recorder_waits_for_it(tmp_path):
     dev = PtyDevice(link_path=tmp_path / "ttyFINGER")
     events = {k: threading.Event() for k in ("open", "20", "vanished", "back")}
