@@ -122,24 +122,24 @@ def test_host_readout_matches_the_full_sequence_forward(recording, checkpoint, t
 def test_ring_buffers_stay_bounded_and_a_corrupt_frame_is_counted(recording, tiny_encoder, tmp_path):
     host = HostEncoder(tiny_encoder, None, "tiny")
     source = RecordingReplay(load_recording(recording))
-    state = MonitorState(MonitorConfig(window_s=2.0, record_s=10.0), source.kind, host, source.description,
+    state = MonitorState(MonitorConfig(window_s=1.0, record_s=2.0), source.kind, host, source.description,
                          record_dir=tmp_path)
     source.attach(state)
-    for _ in range(1500):
+    for _ in range(400):
         source.tick()
     source.inject_corrupt_frame()
     source.tick()
     source.tick()
     d = state.delta(0)
-    assert len(d["seq"]) == 200 and d["first"] == 1501 - 200 and d["next"] == 1501
+    assert len(d["seq"]) == 100 and d["first"] == 401 - 100 and d["next"] == 401
     assert state.delta(d["next"])["seq"] == []
     s = state.status()
-    assert (s["crc_errors"], s["drops"], s["seq_gaps"], s["frames"], s["seq"]) == (1, 1, 1, 1501, 1501)
+    assert (s["crc_errors"], s["drops"], s["seq_gaps"], s["frames"], s["seq"]) == (1, 1, 1, 401, 401)
     assert s["pred_count"] is None and s["phase_source"] == "segmentation"
     saved = state.save()   # the last record_s of the stream, the lost frame a gap in the device's time
-    assert (saved["samples"], saved["missing"]) == (1000, 1)
+    assert (saved["samples"], saved["missing"]) == (200, 1)
     t = np.load(saved["path"])["t_s"]
-    assert t.size == 1000 and np.count_nonzero(np.diff(t) > 0.015) == 1
+    assert t.size == 200 and np.count_nonzero(np.diff(t) > 0.015) == 1
     with pytest.raises(MonitorError, match="--out DIR"):
         MonitorState(MonitorConfig(), source.kind, host, "no --out").save()
 
