@@ -14,8 +14,9 @@ from tacbase.cli_runner import run
 from tacbase.errors import EXIT_USAGE
 
 from . import accuracy_benchmark, data_cli, embed_cli, encoder_cli, eval_cli, training_cli
+from .recorder import record_cli
 
-COMMAND_MODULES = (encoder_cli, data_cli, training_cli, eval_cli, embed_cli, accuracy_benchmark)
+COMMAND_MODULES = (encoder_cli, data_cli, training_cli, eval_cli, embed_cli, accuracy_benchmark, record_cli)
 
 
 def cmd_stage2_moved(args) -> int:
