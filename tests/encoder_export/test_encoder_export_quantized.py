@@ -13,7 +13,7 @@ from encoder_export.firmware_profile import FirmwareProfile, check_config
 from encoder_export.onnx_qdq import build_qdq_model
 from encoder_export.parity import ort_rollout, ort_session, quantized_metrics, torch_rollout
 from encoder_export.quantize import quantize_encoder
-from integer_step import IntegerStep, quantize_input
+from integer_step import IntegerStep, QuantizationError, quantize_input
 from integer_step.image_format import decode_image, encode_image
 from tacmamba import EncoderConfig, TacMambaEncoder
 
@@ -141,7 +141,7 @@ def test_int32_state_variant_tracks_float_and_qdq():
     f_o, s_o = ort_rollout(ort_session(build_qdq_model(image).SerializeToString()), enc, test)
     mo = quantized_metrics(f_o, s_o[-1], f_f, s_f[-1], 2)
     assert mo["state_rel_err"] < 0.02
-    with pytest.raises(Exception, match="ssm_state_bits = 8"):
+    with pytest.raises(QuantizationError, match="ssm_state_bits = 8"):
         quantize_encoder(enc, calibration_ranges(enc, cal), ssm_state_bits=8)
 
 
