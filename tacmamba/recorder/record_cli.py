@@ -20,7 +20,8 @@ from .recorder import FORMATS, RecordConfig, Recorder
 
 def add_parser(subparsers) -> None:
     r = subparsers.add_parser("record", help="record a force sensor on a serial port into a folder of episodes",
-                              description=__doc__.splitlines()[0])
+                              description="Record a force sensor on a serial port: one 100 Hz NPZ per episode "
+                                          "in OUT (episode_<6 digits>.npz, numbered after those already there).")
     r.add_argument("--port", required=True, help="serial port, e.g. /dev/ttyACM0 or /dev/serial/by-id/...")
     r.add_argument("--out", required=True, metavar="DIR", help="folder of the recordings (created if missing)")
     r.add_argument("--format", dest="fmt", choices=FORMATS, default="tacwire",
@@ -56,7 +57,7 @@ def run_record(args: argparse.Namespace) -> int:
     try:
         rec.run()
     finally:
-        if not cfg.quiet:
+        if rec.started and not cfg.quiet:
             c = rec.counts()
             print(f"recorded {len(rec.written)} episode(s) into {cfg.out_dir}: {c['input_samples']} samples in, "
                   f"{c['missing_samples']} missing (gaps), {c['duplicate_samples']} duplicate, "

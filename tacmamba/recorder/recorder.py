@@ -117,6 +117,7 @@ class Recorder:
         self.n_channels: int | None = None
         self.device_id: str | None = None
         self.done = False
+        self.started = False   # the port opened
         self._ep = EpisodeBuffer()
         self._last = None
         self._status = progress_enabled(cfg.quiet)
@@ -151,6 +152,7 @@ class Recorder:
     def run(self) -> int:
         cfg = self.cfg
         port = (self.opener or serial_link.open_port)(cfg.port, cfg.baud)
+        self.started = True
         self.device_id = serial_link.device_id(cfg.port)
         self._connected(port)
         keyboard = sys.stdin if (sys.stdin is not None and sys.stdin.isatty()) else None

@@ -5,16 +5,19 @@ Tests wait on events (the recorder's read hook, its messages, a file written), n
 
 from __future__ import annotations
 
-import argparse
 import os
+import select
+import signal
+import subprocess
+import sys
 import threading
 import tty
 
 import numpy as np
 import pytest
 
-from tacbase.cli_runner import run
-from tacmamba.recorder import record_cli, serial_link
+from tacmamba.cli import main
+from tacmamba.recorder import serial_link
 from tacmamba.recorder.episode_writer import read_metadata
 from tacmamba.recorder.errors import RecorderError
 from tacmamba.recorder.recorder import RecordConfig, Recorder
@@ -29,11 +32,7 @@ WAIT_S = 10.0   # upper bound on any event wait; a healthy run takes millisecond
 
 
 def record_main(argv):
-    def build():
-        p = argparse.ArgumentParser(prog="python -m tacmamba")
-        record_cli.add_parser(p.add_subparsers(dest="command", required=True))
-        return p
-    return run(build, ["record", *argv])
+    return main(["record", *argv])
 
 
 class RawPty:
@@ -256,3 +255,47 @@ def test_a_missing_or_busy_port_is_a_named_error_exit_3(tmp_path, capsys):
         holder.close()
         dev.close()
     assert not (tmp_path / "r").exists()
+
+
+def test_sigint_to_the_command_keeps_the_finished_episode_and_marks_the_current_one_incomplete(tmp_path):
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    out = tmp_path / "rec"
+    stop = threading.Event()
+
+    def board():   # prints lines for as long as the recorder takes them (a full pty blocks, as a USB CDC link)
+        line, i = b"", 0
+        while not stop.is_set():
+            if select.select([], [master], [], 0.1)[1]:
+                line = line or f"{0.25 + 0.001 * (i % 500):.4f}\n".encode()
+                n = os.write(master, line)
+                line, i = line[n:], i + (n == len(line))
+
+    t = threading.Thread(target=board, daemon=True)
+    t.start()
+    proc = subprocess.Popen([sys.executable, "-m", "tacmamba", "record", "--port", os.ttyname(slave), "--out",
+                             str(out), "--format", "lines", "--seconds", "1", "--quiet"],
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        first = out / "episode_000000.npz"
+        # the event is a file appearing: poll its existence, bounded
+        for _ in range(600):
+            if first.exists() or proc.poll() is not None:
+                break
+            stop.wait(0.05)
+        assert first.exists(), proc.stderr.read() if proc.poll() is not None else "no episode written"
+        proc.send_signal(signal.SIGINT)
+        err = proc.communicate(timeout=30)[1]
+    finally:
+        stop.set()
+        t.join(5)
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 130 and "interrupted" in err
+    files = sorted(out.glob("episode_*.npz"))
+    *done, last = files
+    for f in done:
+        assert load_recording(f).n_samples == 100 and not read_metadata(f)["incomplete"]
+    meta = read_metadata(last)   # the episode the signal cut, or (if it landed between two) a finished one
+    assert meta["ended_by"] == "interrupt" and meta["incomplete"] or meta["ended_by"] == "seconds"
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
