@@ -21,7 +21,7 @@ ALLOWED = {
     "tactile_data": {"tacbase"},
     "fingertip_cad": {"tacbase"},
     "fem": {"fingertip_cad", "tacbase"},
-    "tacmamba": {"tactile_data", "tacbase"},
+    "tacmamba": {"tactile_data", "tacwire", "tacbase"},  # tacwire: the recorder reads the sensor's frames
     "integer_step": {"tacbase"},
     "encoder_export": {"integer_step", "tacmamba", "tactile_data", "tacbase"},
     "firmware_sim": {"encoder_export", "integer_step", "tacmamba", "tactile_data", "tacwire", "tacbase"},
