@@ -225,6 +225,28 @@ def test_no_device_is_a_visible_state(tmp_path, tiny_encoder):
         source.stop()
 
 
+def test_busy_port_is_a_visible_state(tiny_encoder):
+    """A port another program holds (the link opens ports exclusively): the page says no device and why."""
+    device = PtyDevice()
+    holder = SerialSource(device.port)
+    busy = SerialSource(device.port)
+    states = [MonitorState(MonitorConfig(), STATES, HostEncoder(tiny_encoder, None, "tiny"), s.description)
+              for s in (holder, busy)]
+    holder.attach(states[0])
+    busy.attach(states[1])
+    holder.start()
+    try:
+        assert holder.link.wait_connected(5.0)
+        busy.start()
+        _wait(lambda: states[1].status()["last_error"] is not None, what="the refused open")
+        s = states[1].status()
+        assert s["link_state"] == "no device" and "lock" in s["last_error"] and device.port in s["last_error"]
+    finally:
+        busy.stop()
+        holder.stop()
+        device.close()
+
+
 def test_serial_port_carrying_raw_samples_and_device_counters(tiny_encoder):
     """A device on a pty streaming raw samples in newtons (the host runs the encoder) and its counters frame."""
     device = PtyDevice()
