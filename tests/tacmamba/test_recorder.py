@@ -299,3 +299,26 @@ def test_sigint_to_the_command_keeps_the_finished_episode_and_marks_the_current_
     meta = read_metadata(last)   # the episode the signal cut, or (if it landed between two) a finished one
     assert meta["ended_by"] == "interrupt" and meta["incomplete"] or meta["ended_by"] == "seconds"
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_adc_count_frames_of_many_samples_scaled_to_newtons_and_a_device_restart_ends_the_episode(
+        tmp_path, monkeypatch):
+    def frames(seq0, t0_us, count0, n_frames):
+        return b"".join(encode_frame(RawSampleFrame(seq0 + j, t0_us + j * 10_000,
+                                                    (count0 + 10 * j + np.arange(10, dtype=np.int32))[:, None],
+                                                    sample_period_us=1000)) for j in range(n_frames))
+
+    wire = b"\x00" + frames(0, 9_000_000, 1000, 30) + frames(0, 0, 3000, 50)   # the device rebooted: clock at 0
+    monkeypatch.setattr(serial_link, "open_port", lambda p, b: ChunkPort([wire]))
+    out = tmp_path / "rec"
+    assert record_main(["--port", "fake", "--out", str(out), "--rate-in", "1000", "--newtons-per-count", "0.001",
+                        "--seconds", "0.5", "--episodes", "2", "--quiet"]) == 0
+    a, b = out / "episode_000000.npz", out / "episode_000001.npz"
+    ma, mb = read_metadata(a), read_metadata(b)
+    assert (ma["ended_by"], ma["input_samples"], mb["ended_by"], mb["input_samples"]) == (
+        "device_restart", 300, "seconds", 500)
+    assert ma["units"] == mb["units"] == "N" and mb["device_time_start_s"] == 0.0
+    rb = load_recording(b)
+    assert rb.n_samples == 50
+    # a ramp of 1 count (1 mN) per 1 kHz sample; tick j sits at input sample 10 j; the ends see the edge padding
+    np.testing.assert_allclose(rb.force_N[5:-5, 0], 3.0 + 0.01 * np.arange(5, 45), atol=2e-4)
