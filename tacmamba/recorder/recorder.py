@@ -31,6 +31,7 @@ from .wire_source import SampleBlock, WireSource
 FORMATS = ("tacwire", "lines")
 MAX_EPISODE_SAMPLES = 10_000_000   # input samples in memory per episode (2.8 h at 1 kHz, 80 MB per channel)
 STATUS_PERIOD_S = 0.25
+PERIOD_TOLERANCE = 0.02            # a device's declared sample period vs 1 / --rate-in, relative
 
 
 @dataclass(frozen=True)
@@ -212,6 +213,10 @@ class Recorder:
 
     def _ingest_block(self, b: SampleBlock) -> None:
         values, unit = b.values, b.unit
+        if b.period_s is not None and abs(b.period_s * self.cfg.rate_in_hz - 1.0) > PERIOD_TOLERANCE:
+            raise RecorderError(f"--port {self.cfg.port}: frame seq {b.seq} declares a sample period of "
+                                f"{b.period_s * 1e6:.0f} us ({1 / b.period_s:.6g} Hz), --rate-in is "
+                                f"{self.cfg.rate_in_hz:g} Hz: give the device's rate")
         if unit == "adc_counts" and self.cfg.newtons_per_count is not None:
             values, unit = values * self.cfg.newtons_per_count, "N"
         elif unit == "adc_counts" and not self._warned_counts:

@@ -27,12 +27,14 @@ UNIT_NAMES = {SampleUnit.ADC_COUNTS: "adc_counts", SampleUnit.NEWTONS: "N"}
 @dataclass(frozen=True)
 class SampleBlock:
     """S samples of C channels: ``values`` (S, C) float64 in ``unit``; the first taken at ``t_s`` on the device
-    clock [s] (None when the source has no clock); ``seq`` the frame's sequence number (None for text)."""
+    clock [s] (None when the source has no clock); ``seq`` the frame's sequence number (None for text);
+    ``period_s`` the sample spacing the device declares (None when it does not: one sample per frame, text)."""
 
     t_s: float | None
     values: np.ndarray
     unit: str
     seq: int | None = None
+    period_s: float | None = None
 
 
 class WireSource:
@@ -57,7 +59,8 @@ class WireSource:
                 self.device_counters = dict(frame.counters)
                 continue
             out.append(SampleBlock(frame.device_time_us * 1e-6, frame.samples.astype(np.float64),
-                                   UNIT_NAMES[frame.unit], frame.seq))
+                                   UNIT_NAMES[frame.unit], frame.seq,
+                                   frame.sample_period_us * 1e-6 if frame.n_samples > 1 else None))
         return out
 
     @property

@@ -79,6 +79,9 @@ def test_polyphase_factors_and_a_rate_that_is_not_a_ratio():
     assert polyphase_factors(250.0) == (2, 5)
     with pytest.raises(RecorderError, match="--rate-in 123.457"):
         polyphase_factors(123.4567)
+    f, ok = resample_episode(np.full((80, 2), 1.5), np.ones(80, bool), 80.0)   # 1 s of an 80 Hz HX711
+    assert f.shape == (100, 2) and ok.all()
+    np.testing.assert_allclose(f, 1.5, rtol=1e-5)
 
 
 def test_a_gap_masks_the_ticks_its_filter_touches():
@@ -322,3 +325,10 @@ def test_adc_count_frames_of_many_samples_scaled_to_newtons_and_a_device_restart
     assert rb.n_samples == 50
     # a ramp of 1 count (1 mN) per 1 kHz sample; tick j sits at input sample 10 j; the ends see the edge padding
     np.testing.assert_allclose(rb.force_N[5:-5, 0], 3.0 + 0.01 * np.arange(5, 45), atol=2e-4)
+
+
+def test_a_device_period_that_contradicts_rate_in_is_a_named_error(tmp_path, monkeypatch, capsys):
+    frame = RawSampleFrame(7, 0, np.zeros((10, 1), np.float32), sample_period_us=1000)   # 1 kHz samples
+    monkeypatch.setattr(serial_link, "open_port", lambda p, b: ChunkPort([b"\x00" + encode_frame(frame)]))
+    assert record_main(["--port", "fake", "--out", str(tmp_path / "r"), "--quiet"]) == 3
+    assert "frame seq 7 declares a sample period of 1000 us" in capsys.readouterr().err
