@@ -81,7 +81,7 @@ def test_polyphase_factors_and_a_rate_that_is_not_a_ratio():
         polyphase_factors(123.4567)
     f, ok = resample_episode(np.full((80, 2), 1.5), np.ones(80, bool), 80.0)   # 1 s of an 80 Hz HX711
     assert f.shape == (100, 2) and ok.all()
-    np.testing.assert_allclose(f, 1.5, rtol=1e-5)
+    np.testing.assert_allclose(f, 1.5, rtol=1e-3)   # the polyphase branches of a beta-5 Kaiser sinc: 0.07% ripple
 
 
 def test_a_gap_masks_the_ticks_its_filter_touches():
