@@ -332,3 +332,43 @@ def test_a_device_period_that_contradicts_rate_in_is_a_named_error(tmp_path, mon
     monkeypatch.setattr(serial_link, "open_port", lambda p, b: ChunkPort([b"\x00" + encode_frame(frame)]))
     assert record_main(["--port", "fake", "--out", str(tmp_path / "r"), "--quiet"]) == 3
     assert "frame seq 7 declares a sample period of 1000 us" in capsys.readouterr().err
+
+
+class KeyboardStdin:
+    """A terminal's stdin stand-in: a pipe that select() watches and isatty() claims to be a terminal."""
+
+    def __init__(self):
+        r, self.w = os.pipe()
+        self.r = os.fdopen(r)
+
+    def fileno(self):
+        return self.r.fileno()
+
+    def isatty(self):
+        return True
+
+    def readline(self):
+        return self.r.readline()
+
+    def press_enter(self):
+        os.write(self.w, b"\n")
+
+
+def test_enter_on_a_terminal_ends_the_episode(tmp_path, monkeypatch):
+    keys = KeyboardStdin()
+    monkeypatch.setattr(sys, "stdin", keys)
+    port = ChunkPort([b"".join(f"{1 + i}\n".encode() for i in range(30)), b"5\n" * 20])
+
+    def on_read(rec):
+        if rec.samples_in == 30 and not rec.written:
+            keys.press_enter()
+
+    rec = Recorder(RecordConfig(port="fake", out_dir=tmp_path / "rec", fmt="lines", quiet=True),
+                   opener=lambda p, b: port, on_read=on_read)
+    with pytest.raises(KeyboardInterrupt):
+        rec.run()
+    os.close(keys.w)
+    keys.r.close()
+    first, second = rec.written
+    assert read_metadata(first)["ended_by"] == "enter" and load_recording(first).n_samples == 30
+    assert read_metadata(second)["ended_by"] == "interrupt" and load_recording(second).n_samples == 20
