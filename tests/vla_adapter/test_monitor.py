@@ -27,6 +27,7 @@ import torch
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect as ws_connect
 
+from integer_step.image_format import write_image
 from tacbase.cli_runner import run
 from tacmamba.checkpoint import save_checkpoint
 from tacmamba.readout import Readout
@@ -270,6 +271,26 @@ def test_serial_port_carrying_raw_samples_and_device_counters(tiny_encoder):
     finally:
         source.stop()
         device.close()
+
+
+@pytest.mark.needs_arm
+@pytest.mark.needs_qemu
+def test_qemu_board_streams_states_and_counters(tiny_image, tmp_path):
+    """--device qemu: the board firmware for the image, fed ADC codes, answers with states and its counters."""
+    image = tmp_path / "tiny.fwimg"
+    write_image(image, tiny_image)
+    state, source, _ = build_monitor(_args("--device", "qemu", "--image", str(image)))
+    source.start()
+    try:
+        _wait(lambda: state.status()["rows"] >= 50 and "state_frames_sent" in (state.status()["device"] or {}),
+              timeout_s=60.0, what="50 states and a counters frame from the board")
+        s = state.status()
+        assert (s["stream"], s["crc_errors"], s["drops"], s["link_state"]) == (STATES, 0, 0, "receiving")
+        assert s["state_width"] == tiny_image.config["n_channels"] * tiny_image.config["d_model"]
+        assert s["device"]["rx_crc_errors"] == 0 and s["device"]["samples_sent"] >= 50
+    finally:
+        source.stop()
+    assert not source.board.alive()
 
 
 def test_cli_serves_the_contract_until_interrupted(recording):

@@ -23,7 +23,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                      help="replay a recording (.csv/.npz, newtons) or a firmware_sim capture "
                           "(DIR or DIR/states.tacwire)")
     src.add_argument("--port", metavar="PORT", help="serial device of a fingertip streaming tacwire state frames")
-    src.add_argument("--device", choices=("standin",), help="the Python stand-in device over a pty")
+    src.add_argument("--device", choices=("standin", "qemu"),
+                     help="the Python stand-in device over a pty, or the board firmware for --image booted in QEMU")
+    p.add_argument("--image", default=None, help="firmware image (tacmamba.fwimg) for --device qemu")
     p.add_argument("--device-stream", choices=("states", "raw"), default="states",
                    help="what the stand-in device sends: its encoder's states (default, as the firmware) or its raw "
                         "force samples (the host then runs the encoder)")
@@ -61,6 +63,12 @@ def open_source(args, host):
         return RecordingReplay.from_file(path)
     if args.port is not None:
         return SerialSource(args.port, args.baud)
+    if args.device == "qemu":
+        from .qemu_device import QemuSource
+
+        if args.image is None:
+            raise MonitorError("--device qemu needs --image FWIMG (a tacmamba.fwimg from encoder_export)")
+        return QemuSource(args.image)
     return StandinSource(host.encoder, stream=args.device_stream)
 
 

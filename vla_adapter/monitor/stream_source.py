@@ -193,10 +193,13 @@ class _MonitorMailbox(StateMailbox):
     def __init__(self, state: MonitorState) -> None:
         super().__init__()
         self.monitor = state
+        self.newest_device_time_us: int | None = None   # of the newest state frame
 
     def publish(self, frame, host_rx_time_s: float | None = None) -> bool:
         # the mailbox holds the latest encoder state; raw-sample and counters frames only go to the monitor
         ok = super().publish(frame, host_rx_time_s) if isinstance(frame, StateFrame) else True
+        if ok and isinstance(frame, StateFrame):
+            self.newest_device_time_us = frame.device_time_us
         if ok:
             self.monitor.on_frame(frame, host_rx_time_s)
         return ok
