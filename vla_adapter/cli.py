@@ -13,7 +13,7 @@ import sys
 from sim_tasks import MAX_DEMOS, TASKS
 from tacbase.cli_runner import add_quiet, bounded_float, bounded_int, run
 from tacbase.errors import EXIT_USAGE
-from vla_adapter.demo_config import MAX_POLICY_STEPS, DemoConfig
+from vla_adapter.demo_config import DEVICES, MAX_POLICY_STEPS, DemoConfig
 from vla_adapter.errors import VlaAdapterError
 from vla_adapter.monitor.cli_command import add_parser as add_monitor_parser
 
@@ -35,8 +35,14 @@ def _add_demo(sub) -> None:
     p.add_argument("--width", type=bounded_int(1, 1 << 15, "--width"), default=d.embed_width,
                    help=f"soft-prompt token width (default {d.embed_width})")
     p.add_argument("--checkpoint", default=None, help="trained TacMamba checkpoint (default: seeded random init)")
+    p.add_argument("--device", choices=DEVICES, default=None,
+                   help="standin: the encoder stepped in this process (default); wire: replay --wire FILE "
+                        "(default when --wire is given); qemu: the firmware of --image on the emulated STM32F405 "
+                        "board (needs qemu-system-arm and arm-none-eabi-gcc)")
     p.add_argument("--wire", default=None,
                    help="replay a firmware_sim recording (DIR/states.tacwire) as the device (instead of the encoder)")
+    p.add_argument("--image", default=None, metavar="X.fwimg",
+                   help="firmware image (python -m encoder_export) the qemu device builds and boots")
     p.add_argument("--policy-compute-ms", type=bounded_float(0.0, 10_000.0, "--policy-compute-ms"),
                    default=d.policy_compute_ms,
                    help=f"work the policy stand-in does per call, like a VLA forward pass (default "
@@ -66,7 +72,7 @@ def _run_demo(args) -> int:
     cfg = DemoConfig(n_policy_steps=_policy_steps(args), consumer_period_s=args.period, replug_off_s=replug_off_s,
                      device_rate_hz=DEVICE_RATE_HZ, embed_width=args.width, checkpoint=args.checkpoint,
                      replug_before_step=args.replug_before_step, policy_compute_ms=args.policy_compute_ms,
-                     wire_file=args.wire)
+                     wire_file=args.wire, device=args.device, image_file=args.image)
     run_demo(cfg, args.out, verbose=not args.quiet)
     return 0
 

@@ -2,9 +2,11 @@
 projector -> openpi-client websocket -> policy stand-in on 127.0.0.1, at ~1 Hz, printing the latency
 from force sample to available token.
 
-The device is either ``device_standin.EncoderStepSource`` (the encoder stepped here on one
-sequential-button-pressing episode from ``tactile_data.task_generators``, float16 payload) or
-``device_standin.WireReplaySource`` (the frames a ``firmware_sim run`` recorded, replayed bit-exact).
+The device (``DemoConfig.device``) is ``standin``: ``device_standin.EncoderStepSource`` (the encoder stepped here
+on one sequential-button-pressing episode from ``tactile_data.task_generators``, float16 payload); ``wire``:
+``device_standin.WireReplaySource`` (the frames a ``firmware_sim run`` recorded, replayed bit-exact); or ``qemu``:
+``board_device.QemuBoardDevice``, the firmware image built for the STM32F405 and booted in QEMU, fed the same
+episode's force over its UART (each policy read is then checked bit for bit against the numpy integer kernel).
 
 A measurement that does not exist on a policy step (no state yet, so no state age; no encoder stepped here,
 so no step time) is ``None`` (JSON null), never NaN.
@@ -48,8 +50,46 @@ def _button_force(seed: int, length_ticks: int) -> np.ndarray:
     return ep.force_N
 
 
+class PtyStandInDevice:
+    """A frame source behind a fresh pty at `port_path`, stepped by a 100 Hz DeviceLoop: the demo's device
+    interface (``port``, ``start``, ``stop``, ``request_replug``, ``close``, ``summary``) for the Python stand-in
+    and the wire replay."""
+
+    def __init__(self, kind: str, source, rate_hz: float, port_path: Path) -> None:
+        self.kind = kind
+        self.source = source
+        self.pty = PtyDevice(link_path=port_path)
+        self.loop = DeviceLoop(self.pty, source, rate_hz)
+        self.port = str(port_path)
+        self.port_desc = f"{port_path} -> {self.pty.slave_path}"
+
+    def start(self) -> None:
+        self.loop.start()
+
+    def stop(self) -> None:
+        self.loop.stop()
+
+    def request_replug(self, off_s: float) -> None:
+        self.loop.request_replug(off_s=off_s)
+
+    def read_counters(self) -> None:
+        return None
+
+    def close(self) -> None:
+        self.pty.close()
+
+    def summary(self, reads: list) -> dict:
+        step_ms = np.array(getattr(self.source, "step_s", []), float) * 1e3
+        return {"kind": self.kind, "frames_sent": self.loop.seq, "overruns": self.loop.overruns,
+                "replugs": self.loop.replugs,
+                # a replayed recording steps no encoder here: no step time to report
+                "encoder_step_ms_p50": float(np.median(step_ms)) if step_ms.size else None,
+                "encoder_step_ms_max": float(step_ms.max()) if step_ms.size else None,
+                **asdict(self.pty.counters)}
+
+
 def device_source(cfg: DemoConfig):
-    """(frame source, state length D, one-line description) for the device loop."""
+    """(frame source, state length D, one-line description) for the stand-in device loop (device standin/wire)."""
     if cfg.wire_file:
         path = Path(cfg.wire_file)
         try:
@@ -62,8 +102,23 @@ def device_source(cfg: DemoConfig):
                 f"{f' frac_bits={f0.frac_bits}' if f0.dtype.name == 'INT16' else ''}, replayed bit-exact")
         return source, source.feature_dim, desc
     encoder, desc = load_frozen_encoder(cfg.checkpoint, cfg.seed)
-    n_force = max(500, (cfg.n_policy_steps + 2) * cfg.ticks_per_policy_step)
-    return EncoderStepSource(encoder, _button_force(cfg.seed, n_force)), encoder.feature_dim, desc
+    return EncoderStepSource(encoder, _button_force(cfg.seed, _force_ticks(cfg))), encoder.feature_dim, desc
+
+
+def _force_ticks(cfg: DemoConfig) -> int:
+    return max(500, (cfg.n_policy_steps + 2) * cfg.ticks_per_policy_step)
+
+
+def open_device(cfg: DemoConfig, work_dir: Path):
+    """(opened device, state length D, one-line description) for ``cfg.device``."""
+    if cfg.device == "qemu":
+        from vla_adapter.board_device import QemuBoardDevice
+
+        dev = QemuBoardDevice(cfg.image_file, _button_force(cfg.seed, _force_ticks(cfg)), work_dir,
+                              cfg.device_rate_hz).open()
+        return dev, dev.feature_dim, dev.description
+    source, feature_dim, desc = device_source(cfg)
+    return PtyStandInDevice(cfg.device, source, cfg.device_rate_hz, work_dir / "ttyACM0"), feature_dim, desc
 
 
 def warm_projector(feature_dim: int, cfg: DemoConfig) -> TactileProjector:
@@ -120,61 +175,61 @@ def _wait_for_state(mailbox: StateMailbox, timeout_s: float) -> bool:
 
 @dataclass
 class _Run:
-    """What the closed loop leaves behind for the summary."""
+    """What the closed loop leaves behind for the summary: the policy steps, the mailbox read each made."""
 
     ticks: list[ConsumerTick]
+    reads: list
     link: SerialLink
-    loop: DeviceLoop
-    device: PtyDevice
+    device: object
 
 
-def run_loop(cfg: DemoConfig, source, feature_dim: int, projector: TactileProjector,
+def run_loop(cfg: DemoConfig, device, feature_dim: int, projector: TactileProjector,
              say: Callable[[str], None]) -> _Run:
-    """Start device loop, link, policy server and client over a fresh pty; run the policy steps; stop all."""
+    """Start link, device, policy server and client on the opened `device`; run the policy steps; stop all
+    (the device is stopped, not closed: its counters can still be read)."""
     mailbox = StateMailbox(MailboxConfig(staleness_limit_s=cfg.staleness_limit_s))
     obs = droid_observation(PROMPT)
-    with tempfile.TemporaryDirectory(prefix="tacwire-demo-") as tmp:
-        port_path = Path(tmp) / "ttyACM0"
-        device = PtyDevice(link_path=port_path)
-        loop = DeviceLoop(device, source, cfg.device_rate_hz)
-        link = SerialLink(LinkConfig(port=str(port_path)), mailbox)
-        server = PolicyServerStandIn(TactileEchoPolicy(compute_ms=cfg.policy_compute_ms, state_dim=feature_dim,
-                                                       token_width=cfg.embed_width))
-        client = None
-        try:
-            link.start()
-            if not link.wait_connected(3.0):
-                raise VlaAdapterError(f"host could not open {port_path}: {link.last_error}")
-            loop.start()
-            server.start()
-            client = TactilePolicyClient("127.0.0.1", server.port, mailbox, projector, feature_dim)
-            say(f"link:   {port_path} -> {device.slave_path} (pyserial), policy stand-in at {server.uri}")
-            if not _wait_for_state(mailbox, 3.0):
-                raise VlaAdapterError(f"no state frame reached the mailbox within 3 s: {link.counters()}")
-            time.sleep(cfg.settle_s)
+    link = SerialLink(LinkConfig(port=device.port), mailbox)
+    server = PolicyServerStandIn(TactileEchoPolicy(compute_ms=cfg.policy_compute_ms, state_dim=feature_dim,
+                                                   token_width=cfg.embed_width))
+    client = None
+    reads: list = []
+    try:
+        link.start()
+        if not link.wait_connected(3.0):
+            raise VlaAdapterError(f"host could not open {device.port}: {link.last_error}")
+        device.start()
+        server.start()
+        client = TactilePolicyClient("127.0.0.1", server.port, mailbox, projector, feature_dim)
+        say(f"link:   {device.port_desc} (pyserial), policy stand-in at {server.uri}")
+        if not _wait_for_state(mailbox, 3.0):
+            raise VlaAdapterError(f"no state frame reached the mailbox within 3 s: {link.counters()}")
+        time.sleep(cfg.settle_s)
 
-            def on_tick(t: ConsumerTick) -> None:
-                say(_tick_line(t))
-                if t.tick + 1 == cfg.replug_before_step:
-                    delay = max(0.0, t.t_start_s + cfg.consumer_period_s - 0.1 - time.monotonic())
-                    threading.Timer(delay, loop.request_replug, kwargs={"off_s": cfg.replug_off_s}).start()
+        def on_tick(t: ConsumerTick) -> None:
+            say(_tick_line(t))
+            if t.tick + 1 == cfg.replug_before_step:
+                delay = max(0.0, t.t_start_s + cfg.consumer_period_s - 0.1 - time.monotonic())
+                threading.Timer(delay, device.request_replug, kwargs={"off_s": cfg.replug_off_s}).start()
 
-            ticks = run_consumer(lambda: policy_step(client, obs), cfg.consumer_period_s, cfg.n_policy_steps,
-                                 on_tick)
-        finally:
-            if client is not None:
-                client.close()
-            server.stop()
-            loop.stop()
-            link.stop()
-            device.close()
-    return _Run(ticks, link, loop, device)
+        def step() -> dict:
+            out = policy_step(client, obs)
+            reads.append(client.last_tactile.read)
+            return out
+
+        ticks = run_consumer(step, cfg.consumer_period_s, cfg.n_policy_steps, on_tick)
+    finally:
+        if client is not None:
+            client.close()
+        server.stop()
+        device.stop()
+        link.stop()
+    return _Run(ticks, reads, link, device)
 
 
-def summarize(cfg: DemoConfig, run: _Run, source, feature_dim: int, enc_desc: str) -> dict:
+def summarize(cfg: DemoConfig, run: _Run, feature_dim: int, enc_desc: str) -> dict:
     """The closed_loop.json dict: config, per-policy-step log, latency statistics [ms], counters."""
     valid = [t.sample_to_token_ms for t in run.ticks if t.valid and t.sample_to_token_ms is not None]
-    step_ms = np.array(getattr(source, "step_s", []), float) * 1e3
     return {
         # "n_ticks" and "replug_before_tick" are the keys earlier readers of this file know (policy steps)
         "config": {**asdict(cfg), "n_ticks": cfg.n_policy_steps, "replug_before_tick": cfg.replug_before_step},
@@ -190,11 +245,7 @@ def summarize(cfg: DemoConfig, run: _Run, source, feature_dim: int, enc_desc: st
         "link_sample_to_mailbox": run.link.latency_stats_ms(),
         "fast_path": fast_path_report(list(run.link.timing), run.ticks, 1.0 / cfg.device_rate_hz),
         "link_counters": run.link.counters(),
-        "device": {"frames_sent": run.loop.seq, "overruns": run.loop.overruns, "replugs": run.loop.replugs,
-                   # a replayed recording steps no encoder here: no step time to report
-                   "encoder_step_ms_p50": float(np.median(step_ms)) if step_ms.size else None,
-                   "encoder_step_ms_max": float(step_ms.max()) if step_ms.size else None,
-                   **asdict(run.device.counters)},
+        "device": run.device.summary(run.reads),
     }
 
 
@@ -202,9 +253,16 @@ def print_summary(summary: dict, say: Callable[[str], None]) -> None:
     fp = summary["fast_path"]
     dev = summary["device"]
     lat = summary["link_sample_to_mailbox"]
-    say(f"device: {dev['frames_sent']} frames since last boot, {dev['overruns']} overrun ticks"
-        + (f", encoder step p50 {dev['encoder_step_ms_p50']:.2f} ms" if dev["encoder_step_ms_p50"] is not None
-           else ""))
+    if dev["kind"] == "qemu":
+        bc = dev["board_counters"] or {}
+        say(f"device: qemu board fed {dev['samples_sent']} samples, sent {dev['frames_sent']} state frames "
+            f"(dropped samples {bc.get('samples_dropped')}, ticks without a sample "
+            f"{bc.get('ticks_without_sample')}); {dev['policy_reads_bit_exact']} of {dev['policy_reads_checked']} "
+            "policy reads bit-exact with the numpy integer kernel")
+    else:
+        say(f"device: {dev['frames_sent']} frames since last boot, {dev['overruns']} overrun ticks"
+            + (f", encoder step p50 {dev['encoder_step_ms_p50']:.2f} ms" if dev["encoder_step_ms_p50"] is not None
+               else ""))
     say(f"link: {fp.get('frames')} frames at {fp.get('rx_rate_hz', 0):.1f} Hz; sample->mailbox p50 "
         f"{_fmt(lat.get('sample_to_mailbox_ms_p50'), '.2f')} ms, "
         f"p99 {_fmt(lat.get('sample_to_mailbox_ms_p99'), '.2f')} ms")
@@ -222,14 +280,19 @@ def run_demo(cfg: DemoConfig, out_dir=None, verbose: bool = True) -> dict:
     """Run the loop; returns the summary dict (also written to ``out_dir/closed_loop.json`` when given)."""
     say = print if verbose else (lambda *a, **k: None)
     if out_dir is not None:
-        refuse_output_onto_inputs([Path(out_dir) / SUMMARY_NAME], [cfg.wire_file, cfg.checkpoint])
+        refuse_output_onto_inputs([Path(out_dir) / SUMMARY_NAME], [cfg.wire_file, cfg.checkpoint, cfg.image_file])
         check_writable_dir(out_dir)
     torch.set_num_threads(1)  # two cores shared with the device loop and the link thread
-    source, feature_dim, enc_desc = device_source(cfg)
-    projector = warm_projector(feature_dim, cfg)
-    say(f"device: {cfg.device_rate_hz:g} Hz, {enc_desc}; feature_dim={feature_dim}")
-    run = run_loop(cfg, source, feature_dim, projector, say)
-    summary = summarize(cfg, run, source, feature_dim, enc_desc)
+    with tempfile.TemporaryDirectory(prefix="tacwire-demo-") as tmp:
+        device, feature_dim, enc_desc = open_device(cfg, Path(tmp))
+        try:
+            projector = warm_projector(feature_dim, cfg)
+            say(f"device: {cfg.device_rate_hz:g} Hz, {enc_desc}; feature_dim={feature_dim}")
+            run = run_loop(cfg, device, feature_dim, projector, say)
+            device.read_counters()
+            summary = summarize(cfg, run, feature_dim, enc_desc)
+        finally:
+            device.close()
     print_summary(summary, say)
     if out_dir is not None:
         path = Path(out_dir) / SUMMARY_NAME
