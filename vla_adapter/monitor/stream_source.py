@@ -9,6 +9,7 @@ page's CRC, COBS and gap counters are the link's own) and hands each decoded fra
   reconnects by itself when the device vanishes and comes back. State, raw-sample and counters frames are shown.
 * :class:`StandinSource`: the Python stand-in device (``vla_adapter.device_standin``: a 100 Hz loop stepping an
   encoder on a generated button episode) behind a pty, read by the same serial link.
+* ``qemu_device.QemuSource``: the board firmware booted in QEMU, read by the same serial link.
 """
 
 from __future__ import annotations
