@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 DEMO_OUT ?= build/demo
 # A short Stage-1 + readout run (1-2 minutes) so the demo finishes in minutes; the full-size run is
 # `python -m tacmamba train --task button --out DIR` (TrainConfig defaults) or `bench-accuracy`.
-DEMO_TRAIN_FLAGS ?= --stage1-steps 20 --short-steps 300 --stage2-steps 400 --window 2000 --episodes 24 --eval-episodes 2
+DEMO_TRAIN_FLAGS ?= --stage1-steps 20 --short-steps 300 --readout-steps 400 --window 2000 --episodes 24 --eval-episodes 2
 
 .PHONY: venv toolchain test demo lint bench clean
 
@@ -45,11 +45,11 @@ lint: venv
 demo: venv toolchain
 	$(PY) -m tacmamba demo --out $(DEMO_OUT)/encoder
 	$(PY) -m fingertip_cad build --out $(DEMO_OUT)/cad
-	$(PY) -m fem report --cad $(DEMO_OUT)/cad --out $(DEMO_OUT)/fem --no-progress
-	$(PY) -m tacmamba train --task button --out $(DEMO_OUT)/train --quiet $(DEMO_TRAIN_FLAGS)
-	$(PY) -m encoder_export --checkpoint $(DEMO_OUT)/train/encoder.ckpt --out $(DEMO_OUT)/export
-	$(PY) -m firmware_sim run --image $(DEMO_OUT)/export/tacmamba.fwimg --profile cortex-m4f-168 --out $(DEMO_OUT)/firmware
-	$(PY) -m firmware_sim budget --image $(DEMO_OUT)/export/tacmamba.fwimg --d-models 8,16,32 --n-layers 1,2 --report $(DEMO_OUT)/firmware/firmware_budget.md
+	$(PY) -m fem report --cad $(DEMO_OUT)/cad --out $(DEMO_OUT)/fem --quiet
+	$(PY) -m tacmamba train --task button --out $(DEMO_OUT)/train --overwrite --quiet $(DEMO_TRAIN_FLAGS)
+	$(PY) -m encoder_export --checkpoint $(DEMO_OUT)/train/encoder.ckpt --out $(DEMO_OUT)/export --overwrite
+	$(PY) -m firmware_sim run --image $(DEMO_OUT)/export/tacmamba.fwimg --profile cortex-m4f-168 --out $(DEMO_OUT)/firmware --overwrite
+	$(PY) -m firmware_sim budget --image $(DEMO_OUT)/export/tacmamba.fwimg --d-models 8,16,32 --n-layers 1,2 --out $(DEMO_OUT)/firmware_budget --overwrite
 	$(PY) -m vla_adapter demo --wire $(DEMO_OUT)/firmware/states.tacwire --out $(DEMO_OUT)/host
 	$(PY) -m vla_adapter lerobot-export --task button --episodes 10 --out $(DEMO_OUT)/lerobot_button --overwrite
 	@echo "demo outputs are in $(DEMO_OUT)/"

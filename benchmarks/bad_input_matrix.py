@@ -231,7 +231,7 @@ def cases() -> list[Case]:
              "--data", "{dir}/r.npz", "--predictions", "{dir}/r.npz"), _copy("r.npz", "recording")),
         Case("train: --out over a user's directory", ("tacmamba", "train", "--task", "button", "--out",
              "{dir}/mine", "--stage1-steps", "1", "--short-steps", "1", "--readout-steps", "1", "--episodes", "2",
-             "--window", "200", "--eval-episodes", "1"), _user_dir("mine")),
+             "--window", "600", "--eval-episodes", "1"), _user_dir("mine")),
         Case("lerobot-export: --overwrite over a user's directory", ("vla_adapter", "lerobot-export", "--task",
              "button", "--episodes", "1", "--out", "{dir}/mine", "--overwrite"), _user_dir("mine")),
         Case("encoder_export: --out is the checkpoint", ("encoder_export", "--checkpoint", "{dir}/e.ckpt",

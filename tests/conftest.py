@@ -12,7 +12,12 @@ Fixtures built once per session (torch and the quantizer are imported only by th
 
 from __future__ import annotations
 
+import os
 import shutil
+
+# One intra-op thread per test process: on a shared 2-core machine a second torch thread made step loops
+# ~30x slower (thread oversubscription), and the tests measure behaviour, not speed. Set before torch loads.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest
 
