@@ -13,25 +13,27 @@ DEMO_TRAIN_FLAGS ?= --stage1-steps 20 --short-steps 300 --readout-steps 400 --wi
 
 venv: $(STAMP)
 
-# The system tools the firmware stages need: the Arm cross compiler (the generated C kernel, timed on an
-# emulated Cortex-M) and QEMU (the STM32F405 board image). Installed with apt where this runs as root on a
-# Debian-like system; elsewhere the stages that need them say which packages are missing.
-ARM_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
+# The system tools the stages and tests need: the Arm cross compiler (the generated C kernel, timed on an
+# emulated Cortex-M), QEMU (the STM32F405 board image) and Chromium (the monitor page's browser test).
+# Installed with apt where this runs as root on a Debian-like system; elsewhere the stages that need them
+# say which packages are missing, and their tests skip naming them.
+SYSTEM_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm chromium
 toolchain:
-	@if command -v arm-none-eabi-gcc >/dev/null 2>&1 && command -v qemu-system-arm >/dev/null 2>&1; then :; \
+	@if command -v arm-none-eabi-gcc >/dev/null 2>&1 && command -v qemu-system-arm >/dev/null 2>&1 \
+	  && command -v chromium >/dev/null 2>&1; then :; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
-	  echo "installing $(ARM_PACKAGES) with apt-get"; \
+	  echo "installing $(SYSTEM_PACKAGES) with apt-get"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
-	    $(ARM_PACKAGES) >/dev/null; \
-	else echo "warning: arm-none-eabi-gcc / qemu-system-arm missing and apt-get is not usable here;" \
-	  "install $(ARM_PACKAGES) (the firmware stages then run instead of skipping)"; fi
+	    $(SYSTEM_PACKAGES) >/dev/null; \
+	else echo "warning: arm-none-eabi-gcc / qemu-system-arm / chromium missing and apt-get is not usable here;" \
+	  "install $(SYSTEM_PACKAGES) (the stages and tests that need them then run instead of skipping)"; fi
 
 # torch goes in first and pinned: the CPU wheel lies on this machine's disk, while an
 # unpinned `torch` pulled in by a dependency would download a multi-GB CUDA build.
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check torch==2.13.0
-	$(PY) -m pip install -q --disable-pip-version-check -e '.[dev]'
+	$(PY) -m pip install -q --disable-pip-version-check -e '.[dev,sweep-cluster,browser-test]'
 	touch $(STAMP)
 
 test: venv toolchain
