@@ -9,9 +9,12 @@ current episode, marked incomplete, and re-raises; every earlier episode is alre
 from __future__ import annotations
 
 import select
+import signal
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
@@ -32,6 +35,28 @@ FORMATS = ("tacwire", "lines")
 MAX_EPISODE_SAMPLES = 10_000_000   # input samples in memory per episode (2.8 h at 1 kHz, 80 MB per channel)
 STATUS_PERIOD_S = 0.25
 PERIOD_TOLERANCE = 0.02            # a device's declared sample period vs 1 / --rate-in, relative
+RATE_TOLERANCE = 0.02              # the device clock's rate over an episode vs --rate-in, as tactile_data's check
+
+
+@contextmanager
+def sigint_deferred() -> Iterator[None]:
+    """Hold a Ctrl-C that arrives inside the block until the block is done, then raise it.
+
+    An episode file is written whole either way (atomically), but an interrupt landing inside the write would
+    discard that episode's samples; deferred, the episode is written and the interrupt then ends the next one.
+    Only the main thread receives signals, so elsewhere this is a no-op.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
 
 
 @dataclass(frozen=True)
@@ -69,6 +94,8 @@ class EpisodeBuffer:
 
     start: int = 0
     started_utc: datetime | None = None
+    device_t0_s: float | None = None      # device time of the episode's first sample
+    device_t_last_s: float | None = None  # and of its last one
     values: list = field(default_factory=list)
     valid: list = field(default_factory=list)
     n: int = 0
@@ -188,7 +215,7 @@ class Recorder:
 
     def _connected(self, port) -> None:
         self.source.reset_stream()
-        self.timeline.anchor(None)
+        self.timeline.anchor()
         self._ep = EpisodeBuffer()
         if self.cfg.fmt == "tacwire":
             port.write(WireSource.start_command())
@@ -227,11 +254,11 @@ class Recorder:
             self.end_episode("format_change")
         self.unit, self.n_channels = unit, values.shape[1]
         self.samples_in += values.shape[0]
-        p = self.timeline.place(b.t_s, values.shape[0])
+        p = self.timeline.place(b.t_s, values.shape[0], b.period_s)
         if p.restart:
             self.end_episode("device_restart")
-            self.timeline.anchor(b.t_s)
-            p = self.timeline.place(b.t_s, values.shape[0])
+            self.timeline.anchor()
+            p = self.timeline.place(b.t_s, values.shape[0], b.period_s)
         n_kept = values.shape[0] - p.skip
         first = self.timeline.next_index - n_kept          # grid index of the first kept sample
         if p.gap and self._ep.n and self._last is not None:
@@ -239,10 +266,14 @@ class Recorder:
         if n_kept:
             values = values[p.skip:]
             self._last = values[-1].copy()
-            self._push(values, np.ones(n_kept, bool), first)
+            spacing = b.period_s or 1.0 / self.cfg.rate_in_hz
+            t_first = None if b.t_s is None else b.t_s + p.skip * spacing
+            self._push(values, np.ones(n_kept, bool), first, t_first, spacing)
 
-    def _push(self, values: np.ndarray, valid: np.ndarray, first: int) -> None:
-        """Append samples whose first sits at grid index `first`, ending episodes where they fill up."""
+    def _push(self, values: np.ndarray, valid: np.ndarray, first: int, t_first: float | None = None,
+              spacing: float = 0.0) -> None:
+        """Append samples whose first sits at index `first` (device time `t_first`, `spacing` s apart; None for
+        gap fills and clock-less sources), ending episodes where they fill up."""
         cfg = self.cfg
         limit = round(cfg.seconds * cfg.rate_in_hz) if cfg.seconds is not None else MAX_EPISODE_SAMPLES
         idle_n = round(cfg.idle_split_s * cfg.rate_in_hz) if cfg.idle_split_s is not None else None
@@ -256,6 +287,11 @@ class Recorder:
                 cut = self._idle_cut(values[:take], valid[:take], idle_n)
                 if cut is not None:
                     take, reason = cut, "idle"
+            if t_first is not None:
+                if ep.device_t0_s is None:
+                    ep.device_t0_s = t_first - ep.n / cfg.rate_in_hz
+                ep.device_t_last_s = t_first + (take - 1) * spacing
+                t_first += take * spacing
             ep.append(values[:take], valid[:take])
             values, valid, first = values[take:], valid[take:], first + take
             if ep.n >= limit or reason == "idle":
@@ -295,7 +331,11 @@ class Recorder:
             self.say(f"episode of {ep.n} samples ({reason}) has fewer than 2 valid ticks: not written")
             return None
         path = cfg.out_dir / f"episode_{self.next_index:06d}.npz"
-        t0 = None if self.timeline.t0_s is None else self.timeline.t0_s + ep.start / cfg.rate_in_hz
+        t0, t1 = ep.device_t0_s, ep.device_t_last_s
+        measured = (ep.n - 1) / (t1 - t0) if t0 is not None and t1 is not None and t1 > t0 else None
+        if measured is not None and abs(measured / cfg.rate_in_hz - 1.0) > RATE_TOLERANCE:
+            self.say(f"the device clock says {measured:.4g} Hz, --rate-in is {cfg.rate_in_hz:g} Hz: the episode's "
+                     "time axis is off by that ratio (give the device's rate)")
         up, down = polyphase_factors(cfg.rate_in_hz)
         meta = {
             "tool": "tacmamba record", "tool_version": tool_version(),
@@ -306,13 +346,15 @@ class Recorder:
             "units": self.unit or "N", "n_channels": int(force.shape[1]),
             "start_time_utc": (ep.started_utc or datetime.now(timezone.utc)).isoformat(timespec="milliseconds"),
             "device_time_start_s": t0, "timestamps": "none" if t0 is None else "device",
+            "rate_measured_hz": measured,
             "input_samples": int(ep.n), "input_samples_missing": int((~valid).sum()),
             "ticks": int(force.shape[0]), "ticks_masked": int((~tick_valid).sum()),
             "ended_by": reason, "incomplete": bool(incomplete),
             "session_counts": {k: v for k, v in self.counts().items() if k != "device_counters"},
         }
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
-        written = write_episode(path, force, tick_valid, cfg.rate_in_hz, meta)
+        with sigint_deferred():
+            written = write_episode(path, force, tick_valid, cfg.rate_in_hz, meta)
         self.next_index += 1
         self.written.append(path)
         self._clear_status()

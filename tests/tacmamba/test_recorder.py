@@ -372,3 +372,15 @@ def test_enter_on_a_terminal_ends_the_episode(tmp_path, monkeypatch):
     first, second = rec.written
     assert read_metadata(first)["ended_by"] == "enter" and load_recording(first).n_samples == 30
     assert read_metadata(second)["ended_by"] == "interrupt" and load_recording(second).n_samples == 20
+
+
+def test_a_device_clock_one_percent_fast_is_neither_gaps_nor_duplicates(tmp_path, monkeypatch):
+    # an "80 Hz" HX711 runs off an RC oscillator: its samples drift against the nominal grid
+    lines = "".join(f"{k * 9.9:.1f},{k}\n" for k in range(1000)).encode()
+    monkeypatch.setattr(serial_link, "open_port", lambda p, b: ChunkPort([lines]))
+    out = tmp_path / "rec"
+    assert record_main(["--port", "fake", "--out", str(out), "--format", "lines", "--time-unit", "ms",
+                        "--seconds", "10", "--episodes", "1", "--quiet"]) == 0
+    meta = read_metadata(out / "episode_000000.npz")
+    assert meta["input_samples_missing"] == 0 and meta["session_counts"]["duplicate_samples"] == 0
+    assert meta["ticks"] == 1000 and meta["rate_measured_hz"] == pytest.approx(100 / 0.99)
