@@ -1,7 +1,8 @@
-"""The host adapter's commands: the closed-loop demo and the LeRobot export of simulated demonstrations.
+"""The host adapter's commands: the closed-loop demo, LeRobot export of simulated demos, tactile augmentation.
 
-``python -m vla_adapter demo --out DIR`` (device -> pty -> host -> projector -> policy stand-in, with latencies) and
-``python -m vla_adapter lerobot-export --task button --episodes N --out DIR``.
+``python -m vla_adapter demo --out DIR`` (device -> pty -> host -> projector -> policy stand-in, with latencies),
+``python -m vla_adapter lerobot-export --task button --episodes N --out DIR`` and ``python -m vla_adapter
+lerobot-augment --dataset DS --recordings DIR --checkpoint CK --out DS2``.
 """
 
 from __future__ import annotations
@@ -104,6 +105,41 @@ def _run_lerobot(args) -> int:
     print(f"wrote LeRobot {args.dataset_format} dataset {s['root']}: {s['episodes']} episodes, {s['frames']} "
           f"frames at {s['fps']} Hz; "
           f"read back with pyarrow OK; features {', '.join(s['features'])}")
+    return 0
+
+
+def _add_lerobot_augment(sub) -> None:
+    p = sub.add_parser("lerobot-augment", help="add the tactile state of recordings to a LeRobot v3.0 dataset (a copy)",
+                       description="Copy a LeRobot v3.0 dataset, adding observation.tactile_state (the encoder state "
+                                   "h of each episode's recording at tick floor(t * 100 + 1e-6), the latest at or "
+                                   "before the frame) and observation.force, with their stats (quantiles "
+                                   "included); every other file is copied byte for byte. The clock offset is 0 or "
+                                   "given per episode in --index; estimating it from a contact event is not "
+                                   "implemented.")
+    p.add_argument("--dataset", required=True, metavar="DS", help="LeRobot v3.0 dataset directory (read only)")
+    p.add_argument("--recordings", required=True, metavar="DIR",
+                   help="folder of recordings at 100 Hz, episode_<episode_index as 6 digits>.npz|csv per episode")
+    p.add_argument("--checkpoint", required=True, help="trained TacMamba checkpoint (python -m tacmamba train)")
+    p.add_argument("--out", required=True, metavar="DS2", help="the augmented copy (new, empty, or an earlier "
+                                                               "lerobot-augment output with --overwrite)")
+    p.add_argument("--index", default=None, metavar="FILE",
+                   help="JSON or CSV with episode_index, recording (a file in DIR), offset_s (the recording's time "
+                        "[s] at the episode's timestamp 0): overrides the name match and offset 0 per episode")
+    p.add_argument("--replace", action="store_true",
+                   help="replace observation.tactile_state / observation.force if DS has them (default: refuse)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier lerobot-augment output at --out")
+    add_quiet(p)
+    p.set_defaults(func=_run_lerobot_augment)
+
+
+def _run_lerobot_augment(args) -> int:
+    from vla_adapter.lerobot_augment import augment_dataset
+
+    s = augment_dataset(args.dataset, args.recordings, args.checkpoint, args.out, index=args.index,
+                        replace=args.replace, overwrite=args.overwrite,
+                        say=(lambda *a: None) if args.quiet else print)
+    print(f"wrote {s['root']}: {s['episodes']} episodes, {s['frames']} frames with observation.tactile_state "
+          f"({s['state_dim']}) and observation.force; {s['copied_files']} files copied unchanged")
     return 0
 
 
@@ -215,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     _add_demo(sub)
     _add_lerobot(sub)
+    _add_lerobot_augment(sub)
     _add_policy_server(sub)
     _add_serve(sub)
     _add_stage2_moved(sub)

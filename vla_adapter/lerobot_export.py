@@ -104,7 +104,7 @@ def _dtype_name(arr: np.ndarray, key: str) -> str:
     raise LeRobotExportError(f"feature {key!r}: unsupported dtype {arr.dtype} (expected bool, an integer or a float)")
 
 
-def _spec_of(arr: np.ndarray, key: str, names) -> dict:
+def feature_spec(arr: np.ndarray, key: str, names) -> dict:
     """The info.json feature of frames `arr`: (T,) or (T, n) numbers, or (T, H, W, 3) uint8 camera images."""
     if arr.ndim == 4:
         if arr.dtype != np.uint8 or arr.shape[-1] != 3:
@@ -130,7 +130,7 @@ def episode_features(episodes: list[Episode]) -> dict[str, dict]:
     for key, arr in first.frames.items():
         if key in DEFAULT_FEATURES:
             raise LeRobotExportError(f"feature {key!r} is reserved (written by the exporter)")
-        feats[key] = _spec_of(np.asarray(arr), key, first.names.get(key))
+        feats[key] = feature_spec(np.asarray(arr), key, first.names.get(key))
     for i, ep in enumerate(episodes):
         if set(ep.frames) != set(feats):
             raise LeRobotExportError(f"episode {i}: features {sorted(ep.frames)} differ from {sorted(feats)}")
@@ -139,7 +139,7 @@ def episode_features(episodes: list[Episode]) -> dict[str, dict]:
             raise LeRobotExportError(f"episode {i}: feature lengths differ or are empty: {lengths}")
         for k, v in ep.frames.items():
             v = np.asarray(v)
-            spec = _spec_of(v, k, feats[k]["names"] if feats[k]["dtype"] != "image" else None)
+            spec = feature_spec(v, k, feats[k]["names"] if feats[k]["dtype"] != "image" else None)
             if spec["shape"] != feats[k]["shape"] or spec["dtype"] != feats[k]["dtype"]:
                 raise LeRobotExportError(f"episode {i}, feature {k!r}: shape {v.shape} / dtype {v.dtype} "
                                          f"does not match {feats[k]}")
@@ -155,7 +155,8 @@ def _png(frame: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _column(arr: np.ndarray, spec: dict) -> pa.Array:
+def feature_column(arr: np.ndarray, spec: dict) -> pa.Array:
+    """Frames `arr` (N, *shape) as the pyarrow column LeRobot stores for the info.json feature `spec`."""
     if spec["dtype"] == "image":  # LeRobot's (HF datasets') Image: a struct of PNG bytes and a path
         frames = np.asarray(arr)
         return pa.StructArray.from_arrays(
@@ -242,8 +243,8 @@ def default_columns(n: int, ep_i: int, first_index: int, task_i: int, fps: int) 
 
 def frame_table(ep: Episode, defaults: dict[str, np.ndarray], feats: dict) -> pa.Table:
     """The episode's frames plus its default columns."""
-    cols = {k: _column(ep.frames[k], feats[k]) for k in feats}
-    cols.update({k: _column(v, DEFAULT_FEATURES[k]) for k, v in defaults.items()})
+    cols = {k: feature_column(ep.frames[k], feats[k]) for k in feats}
+    cols.update({k: feature_column(v, DEFAULT_FEATURES[k]) for k, v in defaults.items()})
     return pa.table(cols)
 
 
