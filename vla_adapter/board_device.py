@@ -85,6 +85,8 @@ class QemuBoardDevice:
         self._replug_off_s: float | None = None
         self._thread: threading.Thread | None = None
         self._feature_dim: int | None = None
+        self.failed = threading.Event()
+        self.failure: str | None = None
 
     @property
     def feature_dim(self) -> int:
@@ -166,7 +168,12 @@ class QemuBoardDevice:
             if self._replug_off_s is not None:
                 off, self._replug_off_s = self._replug_off_s, None
                 self._stop.wait(off)       # the board's sample queue drains: the reset falls between two samples
-                os.write(self._w, encode_frame(CommandFrame(self.replugs + 1, Command.RESET_ENCODER)))
+                try:
+                    os.write(self._w, encode_frame(CommandFrame(self.replugs + 1, Command.RESET_ENCODER)))
+                except OSError as exc:
+                    self.failure = f"sending RESET_ENCODER to {self.port} failed ({exc.strerror or exc})"
+                    self.failed.set()
+                    return
                 self._resets_at.append(len(self._fed))
                 self.replugs += 1
                 next_t = time.monotonic()
@@ -174,9 +181,14 @@ class QemuBoardDevice:
             i = k % self.codes.size
             t_us = max(int(time.monotonic() * 1e6), last_us + 1)   # strictly increasing: it names the sample
             last_us = t_us
+            try:
+                os.write(self._w, encode_frame(RawSampleFrame(k % (1 << 32), t_us, self.codes[i:i + 1])))
+            except OSError as exc:      # the pty is gone: QEMU exited
+                self.failure = f"writing sample {k} to {self.port} failed ({exc.strerror or exc})"
+                self.failed.set()
+                return
             self._sent_k[t_us] = k
             self._fed.append(i)
-            os.write(self._w, encode_frame(RawSampleFrame(k % (1 << 32), t_us, self.codes[i:i + 1])))
             self.samples_sent += 1
             next_t += self.period_s
             delay = next_t - time.monotonic()
@@ -185,6 +197,17 @@ class QemuBoardDevice:
                 next_t = time.monotonic()
             else:
                 self._stop.wait(delay)
+
+    def check(self) -> None:
+        """VlaAdapterError when QEMU exited or the feeder could not write to the board (a run that would only
+        have been a record of stale reads)."""
+        board = self._board.board if self._board is not None else None
+        if board is not None and not board.alive():
+            raise VlaAdapterError(f"qemu-system-arm -M {self.board.qemu_machine} exited mid-run (exit code "
+                                  f"{board.proc.poll() if board.proc is not None else '?'}); "
+                                  + (self.failure or "the board stopped"))
+        if self.failed.is_set():
+            raise VlaAdapterError(f"the board device failed mid-run: {self.failure}")
 
     # -- after the run -------------------------------------------------------------------------------
     def read_counters(self) -> dict:

@@ -72,6 +72,9 @@ class PtyStandInDevice:
     def request_replug(self, off_s: float) -> None:
         self.loop.request_replug(off_s=off_s)
 
+    def check(self) -> None:
+        """Nothing can fail behind a stand-in's back: its loop runs in this process."""
+
     def read_counters(self) -> None:
         return None
 
@@ -289,6 +292,7 @@ def run_demo(cfg: DemoConfig, out_dir=None, verbose: bool = True) -> dict:
             projector = warm_projector(feature_dim, cfg)
             say(f"device: {cfg.device_rate_hz:g} Hz, {enc_desc}; feature_dim={feature_dim}")
             run = run_loop(cfg, device, feature_dim, projector, say)
+            device.check()
             device.read_counters()
             summary = summarize(cfg, run, feature_dim, enc_desc)
         finally:

@@ -68,3 +68,19 @@ def test_demo_qemu_without_the_tools_names_the_packages(tiny_fwimg, tmp_path, ca
     err = capsys.readouterr().err
     assert err.startswith("error:") and "qemu-system-arm" in err and "apt-get install" in err
     assert len(err.strip().splitlines()) == 1 and not (out / "closed_loop.json").exists()
+
+
+@pytest.mark.needs_arm
+@pytest.mark.needs_qemu
+def test_a_board_that_dies_mid_run_is_a_named_error(tiny_fwimg, tmp_path):
+    import numpy as np
+
+    from vla_adapter.board_device import QemuBoardDevice
+    from vla_adapter.errors import VlaAdapterError
+
+    with QemuBoardDevice(tiny_fwimg, np.zeros(100), tmp_path) as dev:
+        dev.start()
+        dev._board.board.proc.kill()                 # QEMU dies under the running feeder
+        assert dev.failed.wait(10.0)                 # the feeder's next write finds the pty gone
+        with pytest.raises(VlaAdapterError, match="exited mid-run"):
+            dev.check()
