@@ -17,12 +17,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("monitor", help="live web page: force, encoder state, predicted count and phase, link health",
                        description="Serve a live monitor page (loopback by default) for one stream: a replayed "
                                    "recording (.csv/.npz force: the host runs the encoder) or firmware capture "
-                                   "(.tacwire states), a serial port, or the Python stand-in device.")
+                                   "(.tacwire states), a serial port, the Python stand-in device, or the board "
+                                   "firmware in QEMU.")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--replay", metavar="RECORDING",
                      help="replay a recording (.csv/.npz, newtons) or a firmware_sim capture "
                           "(DIR or DIR/states.tacwire)")
-    src.add_argument("--port", metavar="PORT", help="serial device of a fingertip streaming tacwire state frames")
+    src.add_argument("--port", metavar="PORT",
+                     help="serial device of a fingertip streaming tacwire frames (states, raw samples)")
     src.add_argument("--device", choices=("standin", "qemu"),
                      help="the Python stand-in device over a pty, or the board firmware for --image booted in QEMU")
     p.add_argument("--image", default=None, help="firmware image (tacmamba.fwimg) for --device qemu")

@@ -26,6 +26,8 @@ from .stream_source import STANDIN_SEED, SerialSource
 
 DEFAULT_BOARD = "stm32f405"
 COUNTERS_EVERY_S = 1.0
+BOOT_POLL_S = 0.25   # REPORT_COUNTERS again this often until the booting board answers
+STALL_S = 1.0        # no new state for this long with samples outstanding: send them again
 
 
 class QemuSource(SerialSource):
@@ -76,20 +78,33 @@ class QemuSource(SerialSource):
 
         port = serial.Serial(self.board.pty, self.config.baudrate, timeout=0.05)
         mailbox = self.link.mailbox
-        n, seq, next_counters = len(self.codes), 0, 0.0
+        n, seq = len(self.codes), 0
         try:
+            # A booting board drops what arrives before its UART is on: ask for its counters until it answers.
+            while mailbox.counters_frames == 0 and self.board.alive():
+                seq += 1
+                port.write(encode_frame(CommandFrame(seq, Command.REPORT_COUNTERS)))
+                if self._stop_feed.wait(BOOT_POLL_S):
+                    return
+            next_counters = time.monotonic() + COUNTERS_EVERY_S
+            acked_at, last_acked = time.monotonic(), -1
             while not self._stop_feed.wait(0.005) and self.board.alive():
                 newest = mailbox.newest_device_time_us
                 acked = -1 if newest is None else newest // self.tick_us
+                now = time.monotonic()
+                if acked != last_acked:
+                    acked_at, last_acked = now, acked
+                elif now - acked_at > STALL_S and self.samples_sent > acked + 1:
+                    self.samples_sent, acked_at = acked + 1, now   # samples or states lost: send the window again
                 # the board queues a few samples: stay WINDOW ahead of the last state it sent back
                 while self.samples_sent - (acked + 1) < self.window:
                     k = self.samples_sent
                     port.write(encode_frame(RawSampleFrame(k % (1 << 32), k * self.tick_us, self.codes[k % n])))
                     self.samples_sent += 1
-                if time.monotonic() >= next_counters:
+                if now >= next_counters:
                     seq += 1
                     port.write(encode_frame(CommandFrame(seq, Command.REPORT_COUNTERS)))
-                    next_counters = time.monotonic() + COUNTERS_EVERY_S
+                    next_counters = now + COUNTERS_EVERY_S
         except (serial.SerialException, OSError):
             pass   # QEMU went away: the link reports the lost device
         finally:

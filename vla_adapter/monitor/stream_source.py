@@ -25,7 +25,7 @@ import numpy as np
 
 from tactile_data.recordings import Recording, load_recording, resample
 from tactile_data.task_generators import GeneratorConfig, generate_batch
-from tacwire import FrameDecoder, RawSampleFrame, StateFrame, encode_body
+from tacwire import CountersFrame, FrameDecoder, RawSampleFrame, StateFrame, encode_body
 from tacwire.frame import DELIMITER
 from vla_adapter.mailbox import StateMailbox
 from vla_adapter.serial_link import LinkConfig, SerialLink
@@ -195,12 +195,15 @@ class _MonitorMailbox(StateMailbox):
         super().__init__()
         self.monitor = state
         self.newest_device_time_us: int | None = None   # of the newest state frame
+        self.counters_frames = 0
 
     def publish(self, frame, host_rx_time_s: float | None = None) -> bool:
         # the mailbox holds the latest encoder state; raw-sample and counters frames only go to the monitor
         ok = super().publish(frame, host_rx_time_s) if isinstance(frame, StateFrame) else True
         if ok and isinstance(frame, StateFrame):
             self.newest_device_time_us = frame.device_time_us
+        elif isinstance(frame, CountersFrame):
+            self.counters_frames += 1
         if ok:
             self.monitor.on_frame(frame, host_rx_time_s)
         return ok
