@@ -49,9 +49,9 @@ class DemoConfig:
         if (self.device == "qemu") != bool(self.image_file):
             raise VlaAdapterError("the qemu device runs the firmware of --image X.fwimg: give both or neither"
                                   f" (device {self.device!r}, image_file {self.image_file!r})")
-        if self.device != "standin" and self.checkpoint:
-            raise VlaAdapterError(f"--checkpoint is the stand-in device's encoder; device {self.device!r} "
-                                  "streams its own states (export the checkpoint with python -m encoder_export)")
+        if self.device == "qemu" and self.checkpoint:
+            raise VlaAdapterError("--checkpoint is the stand-in device's encoder; the qemu device runs the encoder "
+                                  "of --image (export the checkpoint with python -m encoder_export)")
         if not (isinstance(self.n_policy_steps, int) and 1 <= self.n_policy_steps <= MAX_POLICY_STEPS):
             raise VlaAdapterError(f"n_policy_steps must be an integer in 1..{MAX_POLICY_STEPS}, "
                                   f"got {self.n_policy_steps!r}")
