@@ -13,10 +13,11 @@ import sys
 from tacbase.cli_runner import run
 from tacbase.errors import EXIT_USAGE
 
-from . import accuracy_benchmark, data_cli, embed_cli, encoder_cli, eval_cli, training_cli
+from . import accuracy_benchmark, data_cli, embed_cli, encoder_cli, eval_cli, generalization_benchmark, training_cli
 from .recorder import record_cli
 
-COMMAND_MODULES = (encoder_cli, data_cli, training_cli, eval_cli, embed_cli, accuracy_benchmark, record_cli)
+COMMAND_MODULES = (encoder_cli, data_cli, training_cli, eval_cli, embed_cli, accuracy_benchmark, record_cli,
+                   generalization_benchmark)
 
 
 def cmd_stage2_moved(args) -> int:

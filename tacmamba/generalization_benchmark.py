@@ -1,0 +1,337 @@
+"""``python -m tacmamba bench-generalization``: does the encoder count the click, or the generator's press shape?
+
+TacMamba (and any causal baseline named) is trained with the project's current default recipe
+(:class:`~tacmamba.train_config.TrainConfig`, :func:`tacmamba.training.train`) on the project's generator
+restricted to the *training* switches of a fixed leave-switches-out split
+(:mod:`tactile_data.switch_splits`) -- or a given checkpoint is evaluated as it is -- and scored per split:
+
+* ``in_distribution``: the project's generator on the training switches (what it was trained on);
+* ``leave_switches_out``: the project's generator on the held-out tactile switches;
+* ``independent_all_switches`` / ``independent_held_out_switches``: the independent press process
+  (:mod:`tactile_data.independent_presses`: 70% tactile / 30% linear, other dynamics, fingertip low-pass,
+  other sensor chain) on all labelled switches / on the held-out ones only;
+* ``out_of_range_slow`` / ``out_of_range_fast_hard``: the independent process with press dynamics outside
+  the generator's training ranges (slower presses and long dwells; faster presses at higher peak force).
+
+Per split: per-tick count accuracy over every tick of every episode, final-count exactness per episode,
+and the failure kinds per press (a linear press counted, a click counted more than once, a click missed,
+a tactile press that did not click counted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from tacbase.atomic_output import atomic_write_json, atomic_write_text, staged_output_dir
+from tacbase.cli_runner import add_quiet, bounded_int
+from tacbase.markdown_table import markdown_table
+from tactile_data.independent_presses import PressProcessConfig, generate_press_episodes
+from tactile_data.phase_segmentation import segment_index, segment_phases
+from tactile_data.switch_splits import SPLIT_SEED, leave_switches_out
+from tactile_data.task_generators import GeneratorConfig, generate_episode
+
+from .config import ConfigError
+from .train_config import MAX_EPISODES, MAX_STEPS, MAX_WINDOW_TICKS, MODELS, NON_CAUSAL
+
+COMMAND = "tacmamba bench-generalization"
+DEFAULT_OUT = "reports/generalization"
+# the issue's targets for TacMamba: split name -> (per-tick count accuracy, final count exact)
+TARGETS = {"leave_switches_out": (0.95, 0.90), "independent_held_out_switches": (0.95, 0.90),
+           "out_of_range_slow": (0.90, None), "out_of_range_fast_hard": (0.90, None)}
+# the Makefile's demo training size: minutes instead of the default recipe's half hour
+QUICK_OVERRIDES = {"stage1_steps": 20, "short_steps": 300, "stage2_steps": 400, "window_ticks": 2000,
+                   "n_train_episodes": 24, "n_short_episodes": 24}
+TEST_SEED = 7_210_000
+FAILURE_KINDS = ("linear_press_counted", "double_count", "missed_click", "unclicked_press_counted")
+
+# out of the project generator's training ranges: press 15-35 mm/s, release 25-50 mm/s, hold 0.08-0.25 s,
+# peak force 1-8 N (5th-95th percentile, overshoots up to ~12 N)
+OOD_SLOW = PressProcessConfig(press_speed_mm_s=(3.0, 8.0), release_speed_mm_s=(4.0, 12.0), dwell_s=(0.6, 2.5),
+                              presses_per_5000=(3, 6))
+OOD_FAST_HARD = PressProcessConfig(press_speed_mm_s=(60.0, 150.0), release_speed_mm_s=(80.0, 200.0),
+                                   dwell_s=(0.0, 0.05), peak_force_N=(9.0, 15.0), full_scale_N=(20.0, 30.0))
+
+
+@dataclass
+class ScoredEpisode:
+    """What scoring needs: force (L,) [N], true count (L,) int64, presses as (start, end, linear, clicks)."""
+
+    force: np.ndarray
+    count: np.ndarray
+    presses: list[tuple[int, int, bool, int]]
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("bench-generalization",
+                              help="count accuracy on held-out switches, an independent press process and "
+                                   "out-of-range press dynamics")
+    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
+                   help=f"report directory (default: {DEFAULT_OUT}, the committed report)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier bench-generalization output")
+    p.add_argument("--models", default="tacmamba", help=f"comma-separated causal models of {MODELS} "
+                   f"(not {', '.join(NON_CAUSAL)})")
+    p.add_argument("--checkpoint", default=None, metavar="CK",
+                   help="evaluate this trained TacMamba checkpoint (tacmamba train) instead of training")
+    p.add_argument("--quick", action="store_true", help="the Makefile demo's training size (minutes)")
+    p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)
+    steps = bounded_int(0, MAX_STEPS, "steps")
+    p.add_argument("--stage1-steps", type=steps, default=None)
+    p.add_argument("--short-steps", type=steps, default=None, help="readout steps on short windows first")
+    p.add_argument("--readout-steps", type=steps, default=None, help="readout (count + phase) steps in all")
+    p.add_argument("--window", type=bounded_int(500, MAX_WINDOW_TICKS, "--window"), default=None,
+                   help="long training window in 100 Hz ticks")
+    p.add_argument("--episodes", type=bounded_int(1, MAX_EPISODES, "--episodes"), default=None,
+                   help="training episodes (short and long pools)")
+    p.add_argument("--seed", type=bounded_int(0, 2 ** 31 - 1, "--seed"), default=0, help="model seed")
+    p.add_argument("--test-episodes", type=bounded_int(1, 1000, "--test-episodes"), default=8,
+                   help="test episodes per split")
+    p.add_argument("--ticks", type=bounded_int(500, MAX_WINDOW_TICKS, "--ticks"), default=5000,
+                   help="length of a test episode in 100 Hz ticks")
+    add_quiet(p)
+    p.set_defaults(func=run)
+
+
+# ----------------------------------------------------------------------------- data
+
+def _pool(task: str, n: int, ticks: int, seed: int, attempts, curves):
+    """A training :class:`~tacmamba.window_sampling.Pool` of the project's generator on `curves` only."""
+    from .window_sampling import Pool
+    rng = np.random.default_rng(seed)
+    gcfg = GeneratorConfig(task=task, length_ticks=ticks, attempts_per_5000=tuple(attempts))
+    xs, cs, ps, ss = [], [], [], []
+    for _ in range(int(n)):
+        ep = generate_episode(gcfg, rng, curves)
+        xs.append(ep.force_N)
+        cs.append(ep.labels["label_count"])
+        ps.append(ep.labels["label_phase"])
+        ss.append(segment_index(segment_phases(ep.force_N)))
+    return Pool(np.stack(xs)[..., None].astype(np.float32), np.stack(cs), np.stack(ps), np.stack(ss))
+
+
+def training_pools(cfg, curves):
+    """(short, long) pools as :func:`tacmamba.window_sampling.make_pools` builds them, on `curves` only."""
+    from .window_sampling import LONG_POOL_SEED, SHORT_POOL_SEED
+    return (_pool(cfg.task, cfg.n_short_episodes, cfg.short_window_ticks, SHORT_POOL_SEED,
+                  cfg.short_attempts_per_5000, curves),
+            _pool(cfg.task, cfg.n_train_episodes, cfg.window_ticks, LONG_POOL_SEED, cfg.train_attempts_per_5000,
+                  curves))
+
+
+def _generator_episodes(curves, n: int, ticks: int, seed: int) -> list[ScoredEpisode]:
+    rng = np.random.default_rng(seed)
+    cfg = GeneratorConfig(task="button", length_ticks=ticks)
+    out = []
+    for _ in range(n):
+        ep = generate_episode(cfg, rng, list(curves))
+        presses = [(s, s + e.force_N.size, False, len(e.event_ticks)) for s, e in ep.events]
+        out.append(ScoredEpisode(ep.force_N, ep.labels["label_count"], presses))
+    return out
+
+
+def _independent_episodes(cfg: PressProcessConfig, curves, n: int, ticks: int, seed: int) -> list[ScoredEpisode]:
+    eps = generate_press_episodes(replace(cfg, length_ticks=ticks), n, seed, list(curves))
+    return [ScoredEpisode(e.force_N, e.label_count, [(p.start_tick, p.end_tick, not p.tactile, p.clicks)
+                                                   for p in e.presses]) for e in eps]
+
+
+def build_splits(split, n: int, ticks: int) -> list[tuple[str, str, list[ScoredEpisode]]]:
+    """(name, description, episodes) of every split; each split has its own generator seed."""
+    all_curves = split.train + split.test
+    specs = [
+        ("in_distribution", "project generator, training switches",
+         lambda s: _generator_episodes(split.train_tactile, n, ticks, s)),
+        ("leave_switches_out", "project generator, held-out tactile switches",
+         lambda s: _generator_episodes(split.test_tactile, n, ticks, s)),
+        ("independent_all_switches", "independent press process, all switches (70% tactile / 30% linear)",
+         lambda s: _independent_episodes(PressProcessConfig(), all_curves, n, ticks, s)),
+        ("independent_held_out_switches", "independent press process, held-out switches only",
+         lambda s: _independent_episodes(PressProcessConfig(), split.test, n, ticks, s)),
+        ("out_of_range_slow", "independent process, press 3-8 mm/s, release 4-12 mm/s, dwell 0.6-2.5 s",
+         lambda s: _independent_episodes(OOD_SLOW, all_curves, n, ticks, s)),
+        ("out_of_range_fast_hard", "independent process, press 60-150 mm/s, release 80-200 mm/s, "
+         "peak force 9-15 N", lambda s: _independent_episodes(OOD_FAST_HARD, all_curves, n, ticks, s)),
+    ]
+    return [(name, desc, make(TEST_SEED + 1000 * k)) for k, (name, desc, make) in enumerate(specs)]
+
+
+# ----------------------------------------------------------------------------- scoring
+
+def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -> dict:
+    """Scores of predicted per-tick counts `pred` (N, L) against `episodes`.
+
+    Each press owns the ticks from its start to the next press's start (the count may rise late); its
+    predicted increment is compared with its true clicks.
+    """
+    from .readout import clip_count
+    true = np.stack([clip_count(e.count, n_count) for e in episodes])
+    fails = dict.fromkeys(FAILURE_KINDS, 0)
+    n_press = n_linear = n_clicks = 0
+    for k, e in enumerate(episodes):
+        L = pred.shape[1]
+        starts = [s for s, _, _, _ in e.presses] + [L]
+        for j, (s, _end, linear, clicks) in enumerate(e.presses):
+            if s >= L:
+                continue
+            before = int(pred[k, s - 1]) if s > 0 else 0
+            got = int(pred[k, min(starts[j + 1], L) - 1]) - before
+            n_press += 1
+            n_linear += int(linear)
+            n_clicks += clicks
+            if linear and got > 0:
+                fails["linear_press_counted"] += 1
+            elif clicks >= 1 and got > clicks:
+                fails["double_count"] += 1
+            elif got < clicks:
+                fails["missed_click"] += 1
+            elif clicks == 0 and got > 0:
+                fails["unclicked_press_counted"] += 1
+    return {"count_accuracy": float(np.mean(pred == true)),
+            "final_count_accuracy": float(np.mean(pred[:, -1] == true[:, -1])),
+            "failures": fails, "presses": n_press, "linear_presses": n_linear, "clicks": n_clicks,
+            "episodes": len(episodes), "ticks": int(pred.shape[1])}
+
+
+def _predict(model, head, name: str, episodes: list[ScoredEpisode]) -> np.ndarray:
+    from .evaluation import predict_counts
+    x = np.stack([e.force for e in episodes]).astype(np.float32)
+    return np.concatenate([predict_counts(model, head, x[k: k + 4], name)[0] for k in range(0, len(x), 4)])
+
+
+# ----------------------------------------------------------------------------- benchmark
+
+def _trained_models(models, checkpoint, overrides: dict, seed: int, tiny: bool, split, progress: bool, stage: Path):
+    """[(name, model, readout, n_count)] and the recipes: the checkpoint loaded, or every model trained on the
+    split's training switches (TacMamba's training state saved as ``tacmamba.ckpt``, for --checkpoint)."""
+    from .accuracy_benchmark import default_config
+    from .train_config import with_overrides
+    from .training import train
+    from .training_checkpoint import load_training
+    trained, recipes = [], {}
+    if checkpoint is not None:
+        enc, head, extra = load_training(checkpoint)
+        trained.append(("tacmamba", enc, head, int(extra["n_count"])))
+        recipes["tacmamba"] = {"checkpoint": str(checkpoint), "train_config": extra.get("train_config")}
+        return trained, recipes
+    for m in models:
+        cfg = with_overrides(default_config(m, "button", seed, tiny), **overrides)
+        t1 = time.perf_counter()
+        res = train(cfg, progress=progress, pools=training_pools(cfg, list(split.train_tactile)),
+                    checkpoint_path=stage / "tacmamba.ckpt" if m == "tacmamba" else None)
+        recipes[m] = {"train_config": cfg.to_dict(), "train_seconds": time.perf_counter() - t1,
+                      "train_switches": "the split's training tactile switches only"}
+        trained.append((m, res.model, res.readout, cfg.n_count))
+    return trained, recipes
+
+
+def run_benchmark(models=("tacmamba",), out_dir=DEFAULT_OUT, overrides: dict | None = None, quick: bool = False,
+                  tiny: bool = False, checkpoint: str | None = None, seed: int = 0, test_episodes: int = 8,
+                  ticks: int = 5000, overwrite: bool = False, progress: bool = True, command_line: str = "") -> dict:
+    """Train (or load) every model, score it on every split, write generalization.json / .md whole."""
+    import torch
+
+    for m in models:
+        if m not in MODELS or m in NON_CAUSAL:
+            raise ConfigError(f"bench-generalization: model {m!r}: expected causal models of {MODELS} "
+                              f"(not {', '.join(NON_CAUSAL)})")
+    if checkpoint is not None and list(models) != ["tacmamba"]:
+        raise ConfigError(f"bench-generalization: --checkpoint evaluates one TacMamba; got --models {models!r}")
+    t0 = time.perf_counter()
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+    split = leave_switches_out()
+    base = dict(QUICK_OVERRIDES) if quick else {}
+    base.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    with staged_output_dir(out_dir, COMMAND, overwrite=overwrite,
+                           inputs=[checkpoint] if checkpoint else ()) as stage:
+        trained, recipes = _trained_models(models, checkpoint, base, seed, tiny, split, progress, stage)
+        rows = []
+        for name, desc, episodes in build_splits(split, test_episodes, ticks):
+            for m, model, head, n_count in trained:
+                rows.append({"name": name, "model": m, "description": desc,
+                             **score_split(_predict(model, head, m, episodes), episodes, n_count)})
+        report = {"command": command_line, "splits": rows,
+                  "targets": {k: {"count_accuracy": a, "final_count_accuracy": f} for k, (a, f) in TARGETS.items()},
+                  "switch_split": {"seed": SPLIT_SEED, **split.slugs()}, "models": recipes,
+                  "protocol": {"test_episodes": test_episodes, "ticks": ticks, "test_seed": TEST_SEED,
+                               "count_accuracy": "predicted count == true count (clipped to the readout's classes) "
+                                                 "over every tick of every episode",
+                               "final_count_accuracy": "fraction of episodes whose count at the last tick is exact"},
+                  "wall_seconds": time.perf_counter() - t0}
+        atomic_write_json(stage / "generalization.json", report)
+        atomic_write_text(stage / "generalization.md", report_markdown(report))
+    return report
+
+
+def _met(row: dict) -> str:
+    t = TARGETS.get(row["name"])
+    if t is None or row["model"] != "tacmamba":
+        return "-"
+    ok = row["count_accuracy"] >= t[0] and (t[1] is None or row["final_count_accuracy"] >= t[1])
+    want = f">= {100 * t[0]:.0f}%" + (f", final >= {100 * t[1]:.0f}%" if t[1] is not None else "")
+    return ("met" if ok else "MISSED") + f" ({want})"
+
+
+def report_markdown(report: dict) -> str:
+    headers = ["Split", "Model", "Per-tick count acc.", "Final count exact", "Presses (linear)",
+               "Linear counted", "Double count", "Missed click", "Unclicked counted", "Target"]
+    rows = [[r["name"], r["model"], f"{100 * r['count_accuracy']:.1f}%", f"{100 * r['final_count_accuracy']:.0f}%",
+             f"{r['presses']} ({r['linear_presses']})", *(str(r["failures"][k]) for k in FAILURE_KINDS), _met(r)]
+            for r in report["splits"]]
+    p = report["protocol"]
+    desc = dict((r["name"], r["description"]) for r in report["splits"]).items()   # in split order
+    sw = report["switch_split"]
+    lines = ["# Generalization: counting clicks on switches and press processes not trained on", "",
+             f"Command: `{report['command']}`", "",
+             markdown_table(headers, rows, "llrrrrrrrl"), "",
+             f"{p['test_episodes']} test episodes of {p['ticks']} ticks (100 Hz) per split. Per-tick: "
+             f"{p['count_accuracy']}. Final: {p['final_count_accuracy']}. A press owns the ticks up to the next "
+             "press; its predicted count increment is compared with its true clicks.", "",
+             "Splits:", "", *(f"- `{n}`: {d}" for n, d in desc), "",
+             f"Switch split (seed {sw['seed']}): held-out tactile {', '.join(sw['test_tactile'])}; held-out linear "
+             f"{', '.join(sw['test_linear'])}. The project's generator uses tactile switches only.", "",
+             f"Wall time: {report['wall_seconds'] / 60:.1f} min.", ""]
+    return "\n".join(lines)
+
+
+def _command_line(args) -> str:
+    parts = ["python -m tacmamba bench-generalization", "--out", str(args.out)]
+    for flag, v in (("--models", args.models), ("--checkpoint", args.checkpoint), ("--stage1-steps", args.stage1_steps),
+                    ("--short-steps", args.short_steps), ("--readout-steps", args.readout_steps),
+                    ("--window", args.window), ("--episodes", args.episodes)):
+        if v is not None and not (flag == "--models" and v == "tacmamba"):
+            parts += [flag, str(v)]
+    if args.seed:
+        parts += ["--seed", str(args.seed)]
+    if args.test_episodes != 8:
+        parts += ["--test-episodes", str(args.test_episodes)]
+    if args.ticks != 5000:
+        parts += ["--ticks", str(args.ticks)]
+    parts += [f for f, on in (("--quick", args.quick), ("--tiny", args.tiny), ("--overwrite", args.overwrite),
+                              ("--quiet", args.quiet)) if on]
+    return " ".join(parts)
+
+
+def run(args) -> int:
+    models = tuple(m.strip() for m in args.models.split(",") if m.strip())
+    overrides = {"stage1_steps": args.stage1_steps, "short_steps": args.short_steps,
+                 "stage2_steps": args.readout_steps, "window_ticks": args.window,
+                 "n_train_episodes": args.episodes, "n_short_episodes": args.episodes}
+    from tacbase.atomic_output import check_output_dir
+
+    from .accuracy_benchmark import default_config
+    from .train_config import with_overrides
+    check_output_dir(args.out, COMMAND, overwrite=args.overwrite)   # before minutes of training
+    base = dict(QUICK_OVERRIDES) if args.quick else {}
+    base.update({k: v for k, v in overrides.items() if v is not None})
+    for m in models if args.checkpoint is None else ():
+        with_overrides(default_config(m, "button", args.seed, args.tiny), **base)   # validate every recipe first
+    rep = run_benchmark(models, args.out, overrides, args.quick, args.tiny, args.checkpoint, args.seed,
+                        args.test_episodes, args.ticks, args.overwrite, progress=not args.quiet,
+                        command_line=_command_line(args))
+    print(report_markdown(rep))
+    print(f"wrote {Path(args.out) / 'generalization.json'} and {Path(args.out) / 'generalization.md'}")
+    return 0
