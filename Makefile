@@ -52,7 +52,13 @@ demo: venv toolchain
 	$(PY) -m encoder_export --checkpoint $(DEMO_OUT)/train/encoder.ckpt --out $(DEMO_OUT)/export --overwrite
 	$(PY) -m firmware_sim run --image $(DEMO_OUT)/export/tacmamba.fwimg --profile cortex-m4f-168 --out $(DEMO_OUT)/firmware --overwrite
 	$(PY) -m firmware_sim budget --image $(DEMO_OUT)/export/tacmamba.fwimg --d-models 8,16,32 --n-layers 1,2 --out $(DEMO_OUT)/firmware_budget --overwrite
-	$(PY) -m vla_adapter demo --wire $(DEMO_OUT)/firmware/states.tacwire --out $(DEMO_OUT)/host
+	@# the closed loop through the firmware on the emulated STM32F405 when QEMU and the Arm toolchain are here,
+	@# else through a replay of the frames the simulated firmware wrote
+	@if command -v qemu-system-arm >/dev/null 2>&1 && command -v arm-none-eabi-gcc >/dev/null 2>&1; then \
+	  $(PY) -m vla_adapter demo --device qemu --image $(DEMO_OUT)/export/tacmamba.fwimg --out $(DEMO_OUT)/host; \
+	else \
+	  $(PY) -m vla_adapter demo --wire $(DEMO_OUT)/firmware/states.tacwire --out $(DEMO_OUT)/host; \
+	fi
 	$(PY) -m vla_adapter lerobot-export --task button --episodes 10 --out $(DEMO_OUT)/lerobot_button --overwrite
 	@echo "demo outputs are in $(DEMO_OUT)/"
 

@@ -479,6 +479,11 @@ class CountersFrame:
             raise WireError(f"stream={self.stream!r} must be 1, 2 or 3") from None
         if not 1 <= len(self.counters) <= MAX_COUNTERS:
             raise WireError(f"{len(self.counters)} counters, expected 1..{MAX_COUNTERS}")
+        # The wire carries values by position only, so the keys must be exactly the names of those positions.
+        expected = counter_names(len(self.counters))
+        if list(self.counters) != expected:
+            raise WireError(f"counter names {list(self.counters)} must be the first {len(expected)} of "
+                            f"COUNTER_NAMES in order: {expected}")
         for k, v in self.counters.items():
             _check_uint(f"counter {k}", v, 32)
         object.__setattr__(self, "counters", dict(self.counters))

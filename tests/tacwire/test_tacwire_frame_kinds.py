@@ -23,6 +23,7 @@ from tacwire import (
     WireError,
     encode_frame,
 )
+from tacwire.frame import counter_names
 
 ALL = (StateFrame, RawSampleFrame, CommandFrame, CountersFrame)
 C_DIR = Path(__file__).resolve().parents[2] / "tacwire" / "c"
@@ -66,7 +67,7 @@ def test_raw_sample_layout_matches_docstring():
 
 
 def test_counters_frame_names_values_and_appended_unknowns():
-    values = {f"x{i}": i for i in range(len(COUNTER_NAMES) + 2)}
+    values = {name: i for i, name in enumerate(counter_names(len(COUNTER_NAMES) + 2))}
     f = CountersFrame(1, 2, 3, Stream.RAW, values)
     (got,) = FrameDecoder(synced_at_start=True, accept=ALL).feed(encode_frame(f))
     assert list(got.counters)[: len(COUNTER_NAMES)] == list(COUNTER_NAMES)
@@ -202,3 +203,9 @@ def test_c_receiver_accepts_python_frames_and_counts_bad_ones(clib):
                 got.append(("samples", out.seq, out.device_time_us, out.n_samples, out.n_channels, out.samples[0]))
     assert got == [("command", 11, 2, 3), ("samples", 4, 40_000, 1, 1, 1234)]
     assert (rx.frames_ok, rx.crc_errors, rx.bad_frames) == (2, 1, 1)
+
+
+def test_counters_frame_refuses_names_out_of_wire_order():
+    # the wire carries counters by position: {"ticks", "overruns"} would decode as ticks and state_frames_sent
+    with pytest.raises(WireError, match="COUNTER_NAMES in order"):
+        CountersFrame(0, 0, 0, Stream.RAW, {"ticks": 31, "overruns": 2})
