@@ -30,7 +30,7 @@ import numpy as np
 from tacbase.atomic_output import atomic_write_json, atomic_write_text, staged_output_dir
 from tacbase.cli_runner import add_quiet, bounded_int
 from tacbase.markdown_table import markdown_table
-from tactile_data.independent_presses import PressProcessConfig, generate_press_episodes
+from tactile_data.independent_presses import PressProcessConfig, click_visible, generate_press_episodes
 from tactile_data.phase_segmentation import segment_index, segment_phases
 from tactile_data.switch_splits import SPLIT_SEED, leave_switches_out
 from tactile_data.task_generators import GeneratorConfig, generate_episode
@@ -59,11 +59,13 @@ OOD_FAST_HARD = PressProcessConfig(press_speed_mm_s=(60.0, 150.0), release_speed
 
 @dataclass
 class ScoredEpisode:
-    """What scoring needs: force (L,) [N], true count (L,) int64, presses as (start, end, linear, clicks)."""
+    """What scoring needs: force (L,) [N], true count (L,) int64, presses as (start, end, linear, clicks), and
+    how many clicked presses still show a force drop in the contact force (the split's observability)."""
 
     force: np.ndarray
     count: np.ndarray
     presses: list[tuple[int, int, bool, int]]
+    visible_clicks: int = 0
 
 
 def add_parser(subparsers) -> None:
@@ -129,14 +131,17 @@ def _generator_episodes(curves, n: int, ticks: int, seed: int) -> list[ScoredEpi
     for _ in range(n):
         ep = generate_episode(cfg, rng, list(curves))
         presses = [(s, s + e.force_N.size, False, len(e.event_ticks)) for s, e in ep.events]
-        out.append(ScoredEpisode(ep.force_N, ep.labels["label_count"], presses))
+        visible = sum(click_visible(ep.true_force_N, s, t) for s, t, _, c in presses if c)
+        out.append(ScoredEpisode(ep.force_N, ep.labels["label_count"], presses, visible))
     return out
 
 
 def _independent_episodes(cfg: PressProcessConfig, curves, n: int, ticks: int, seed: int) -> list[ScoredEpisode]:
     eps = generate_press_episodes(replace(cfg, length_ticks=ticks), n, seed, list(curves))
     return [ScoredEpisode(e.force_N, e.label_count, [(p.start_tick, p.end_tick, not p.tactile, p.clicks)
-                                                   for p in e.presses]) for e in eps]
+                                                     for p in e.presses],
+                          sum(click_visible(e.true_force_N, p.start_tick, p.end_tick) for p in e.presses if p.clicks))
+            for e in eps]
 
 
 def build_splits(split, n: int, ticks: int) -> list[tuple[str, str, list[ScoredEpisode]]]:
@@ -170,7 +175,7 @@ def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -
     from .readout import clip_count
     true = np.stack([clip_count(e.count, n_count) for e in episodes])
     fails = dict.fromkeys(FAILURE_KINDS, 0)
-    n_press = n_linear = n_clicks = 0
+    n_press = n_linear = n_clicks = n_clicked = 0
     for k, e in enumerate(episodes):
         L = pred.shape[1]
         starts = [s for s, _, _, _ in e.presses] + [L]
@@ -182,6 +187,7 @@ def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -
             n_press += 1
             n_linear += int(linear)
             n_clicks += clicks
+            n_clicked += int(clicks > 0)
             if linear and got > 0:
                 fails["linear_press_counted"] += 1
             elif clicks >= 1 and got > clicks:
@@ -193,6 +199,8 @@ def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -
     return {"count_accuracy": float(np.mean(pred == true)),
             "final_count_accuracy": float(np.mean(pred[:, -1] == true[:, -1])),
             "failures": fails, "presses": n_press, "linear_presses": n_linear, "clicks": n_clicks,
+            "clicked_presses": n_clicked,
+            "clicked_presses_with_visible_drop": int(sum(e.visible_clicks for e in episodes)),
             "episodes": len(episodes), "ticks": int(pred.shape[1])}
 
 
@@ -276,20 +284,25 @@ def _met(row: dict) -> str:
 
 
 def report_markdown(report: dict) -> str:
-    headers = ["Split", "Model", "Per-tick count acc.", "Final count exact", "Presses (linear)",
+    headers = ["Split", "Model", "Per-tick count acc.", "Final count exact", "Presses (linear)", "Clicked (visible)",
                "Linear counted", "Double count", "Missed click", "Unclicked counted", "Target"]
     rows = [[r["name"], r["model"], f"{100 * r['count_accuracy']:.1f}%", f"{100 * r['final_count_accuracy']:.0f}%",
-             f"{r['presses']} ({r['linear_presses']})", *(str(r["failures"][k]) for k in FAILURE_KINDS), _met(r)]
+             f"{r['presses']} ({r['linear_presses']})",
+             f"{r['clicked_presses']} ({r['clicked_presses_with_visible_drop']})",
+             *(str(r["failures"][k]) for k in FAILURE_KINDS), _met(r)]
             for r in report["splits"]]
     p = report["protocol"]
     desc = dict((r["name"], r["description"]) for r in report["splits"]).items()   # in split order
     sw = report["switch_split"]
     lines = ["# Generalization: counting clicks on switches and press processes not trained on", "",
              f"Command: `{report['command']}`", "",
-             markdown_table(headers, rows, "llrrrrrrrl"), "",
+             markdown_table(headers, rows, "llrrrrrrrrl"), "",
              f"{p['test_episodes']} test episodes of {p['ticks']} ticks (100 Hz) per split. Per-tick: "
              f"{p['count_accuracy']}. Final: {p['final_count_accuracy']}. A press owns the ticks up to the next "
-             "press; its predicted count increment is compared with its true clicks.", "",
+             "press; its predicted count increment is compared with its true clicks. Clicked (visible): presses "
+             "that click, and those of them that still show a >= 5% force drop below the running maximum in "
+             "the contact force (after the fingertip low-pass, before sensor noise): the clicks the force signal "
+             "carries at all.", "",
              "Splits:", "", *(f"- `{n}`: {d}" for n, d in desc), "",
              f"Switch split (seed {sw['seed']}): held-out tactile {', '.join(sw['test_tactile'])}; held-out linear "
              f"{', '.join(sw['test_linear'])}. The project's generator uses tactile switches only.", "",

@@ -59,7 +59,9 @@ class PressProcessConfig:
     force_scale: tuple[float, float] = (0.8, 3.0)
     pad_stiffness_N_per_mm: tuple[float, float] = (8.0, 40.0)
     tremor_mm: float = 0.01
-    lowpass_hz: tuple[float, float] = (6.0, 30.0)
+    # fingertip bandwidth: below ~15 Hz a 60 mm/s snap-through no longer shows as a force drop at all, and a
+    # count label the force does not carry tests nothing (clicks_visible measures how many still show)
+    lowpass_hz: tuple[float, float] = (15.0, 40.0)
     white_noise_N: tuple[float, float] = (0.002, 0.02)
     drift_N_per_s: tuple[float, float] = (0.0, 0.002)
     drift_walk_N_per_sqrt_s: float = 0.003
@@ -119,6 +121,19 @@ class PressEpisode:
     label_count: np.ndarray
     label_phase: np.ndarray
     presses: list[PressRecord] = field(default_factory=list)
+
+
+def click_visible(force_N: np.ndarray, start: int, end: int, min_drop_frac: float = 0.05) -> bool:
+    """True if the force (L,) [N] of the press [start, end) drops by >= `min_drop_frac` below its running
+    maximum before it first reaches 90% of its peak: the snap-through still shows in the signal (the dwell's
+    tremor at bottom-out is not looked at)."""
+    seg = np.asarray(force_N[start:end], dtype=float)
+    if seg.size < 2:
+        return False
+    rise = int(np.argmax(seg >= 0.9 * seg.max()))
+    runmax = np.maximum.accumulate(seg[: rise + 1])
+    drop = (runmax - seg[: rise + 1]) / np.maximum(runmax, 1e-9)
+    return bool(drop.max() >= min_drop_frac)
 
 
 def _uniform(rng: np.random.Generator, r: tuple[float, float]) -> float:

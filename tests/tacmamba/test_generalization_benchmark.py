@@ -64,5 +64,5 @@ def test_failure_kinds_per_press():
     s = score_split(pred, [ep], n_count=8)
     assert s["failures"] == {"linear_press_counted": 1, "double_count": 1, "missed_click": 1,
                              "unclicked_press_counted": 0}
-    assert s["presses"] == 3 and s["linear_presses"] == 1 and s["clicks"] == 2
+    assert s["presses"] == 3 and s["linear_presses"] == 1 and s["clicks"] == 2 and s["clicked_presses"] == 2
     assert s["final_count_accuracy"] == 0.0 and 0 < s["count_accuracy"] < 1

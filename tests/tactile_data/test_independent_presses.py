@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tactile_data.errors import TactileDataError
-from tactile_data.independent_presses import PressProcessConfig, generate_press_episodes
+from tactile_data.independent_presses import PressProcessConfig, click_visible, generate_press_episodes
 from tactile_data.switch_curves import load_switch_curves
 from tactile_data.switch_splits import counts_as_click, leave_switches_out
 
@@ -35,6 +35,13 @@ def test_kinds_and_peak_forces_follow_the_config(episodes):
     peaks = np.array([p.peak_force_N for p in presses])
     assert peaks.min() >= 0.95 and peaks.max() <= 8.6   # 1-8 N plus the dwell's tremor
     assert any(p.tactile and p.clicks for p in presses)
+    # the fingertip's bandwidth leaves most snap-throughs visible as a force drop; linear presses show none
+    visible = [click_visible(e.true_force_N, p.start_tick, p.end_tick) for e in episodes for p in e.presses
+               if p.clicks]
+    assert np.mean(visible) > 0.8
+    flat = [click_visible(e.true_force_N, p.start_tick, p.end_tick) for e in episodes for p in e.presses
+            if not p.tactile]
+    assert np.mean(flat) < 0.2
 
 
 def test_a_press_weaker_than_the_bump_does_not_click():
