@@ -11,7 +11,8 @@ restricted to the *training* switches of a fixed leave-switches-out split
   (:mod:`tactile_data.independent_presses`: 70% tactile / 30% linear, other dynamics, fingertip low-pass,
   other sensor chain) on all labelled switches / on the held-out ones only;
 * ``out_of_range_slow`` / ``out_of_range_fast_hard``: the independent process with press dynamics outside
-  the generator's training ranges (slower presses and long dwells; faster presses at higher peak force).
+  the generator's training ranges (slower presses and long dwells; faster presses at higher peak force);
+* ``out_of_range_sensor``: the independent process through a narrower fingertip and a noisier sensor.
 
 Per split: per-tick count accuracy over every tick of every episode, final-count exactness per episode,
 and the failure kinds per press (a linear press counted, a click counted more than once, a click missed,
@@ -55,6 +56,9 @@ OOD_SLOW = PressProcessConfig(press_speed_mm_s=(3.0, 8.0), release_speed_mm_s=(4
                               presses_per_5000=(3, 6))
 OOD_FAST_HARD = PressProcessConfig(press_speed_mm_s=(60.0, 150.0), release_speed_mm_s=(80.0, 200.0),
                                    dwell_s=(0.0, 0.05), peak_force_N=(9.0, 15.0), full_scale_N=(20.0, 30.0))
+# a worse sensor than the generator's (white noise 0.008 N, drift 0.002 N/sqrt(s), no fingertip low-pass)
+OOD_SENSOR = PressProcessConfig(lowpass_hz=(10.0, 15.0), white_noise_N=(0.03, 0.06), drift_N_per_s=(0.005, 0.02),
+                                drift_walk_N_per_sqrt_s=0.01, full_scale_N=(25.0, 40.0))
 
 
 @dataclass
@@ -160,6 +164,9 @@ def build_splits(split, n: int, ticks: int) -> list[tuple[str, str, list[ScoredE
          lambda s: _independent_episodes(OOD_SLOW, all_curves, n, ticks, s)),
         ("out_of_range_fast_hard", "independent process, press 60-150 mm/s, release 80-200 mm/s, "
          "peak force 9-15 N", lambda s: _independent_episodes(OOD_FAST_HARD, all_curves, n, ticks, s)),
+        ("out_of_range_sensor", "independent process, fingertip low-pass 10-15 Hz, white noise 0.03-0.06 N, "
+         "drift 0.005-0.02 N/s, 25-40 N ADC full scale", lambda s: _independent_episodes(OOD_SENSOR, all_curves, n,
+                                                                                         ticks, s)),
     ]
     return [(name, desc, make(TEST_SEED + 1000 * k)) for k, (name, desc, make) in enumerate(specs)]
 
@@ -307,6 +314,9 @@ def report_markdown(report: dict) -> str:
              f"Switch split (seed {sw['seed']}): held-out tactile {', '.join(sw['test_tactile'])}; held-out linear "
              f"{', '.join(sw['test_linear'])}. The project's generator uses tactile switches only.", "",
              f"Wall time: {report['wall_seconds'] / 60:.1f} min.", ""]
+    if any("checkpoint" in m for m in report["models"].values()):
+        lines += ["A given checkpoint was evaluated: the held-out switches are unseen only if it was trained on the "
+                  "split's training switches (as this benchmark's own training run does).", ""]
     return "\n".join(lines)
 
 
