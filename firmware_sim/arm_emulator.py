@@ -54,6 +54,7 @@ class CallCount:
     instructions: int
     taken_branches: int
     classes: dict[str, int] = field(default_factory=dict)
+    steps: np.ndarray | None = None     # (step_breakdown.N_SLOTS,) instructions per TickStep value (marked builds)
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,10 @@ def have_unicorn() -> bool:
 class CortexMEmulator:
     """One emulated MCU with the kernel image loaded; `tick(sample)` runs one step and counts it."""
 
-    def __init__(self, binary: Path | bytes, cpu: str = "cortex-m4", count: bool = True):
+    def __init__(self, binary: Path | bytes, cpu: str = "cortex-m4", count: bool = True,
+                 step_marks: dict[int, int] | None = None):
+        """`step_marks` {address: TickStep value} (step_breakdown.read_step_marks of a marked build): each counted
+        call also splits its instructions by tick step (CallCount.steps)."""
         try:
             import unicorn
             from unicorn import arm_const
@@ -144,6 +148,11 @@ class CortexMEmulator:
         self._append = self._trace.append
         self.count = count
         self._native = None
+        self._steps = None
+        if step_marks is not None and count:
+            from .step_breakdown import StepAttributor
+
+            self._steps = StepAttributor(step_marks, uc.mem_read)
         if count:
             lib = _native_hook_lib()
             if lib is not None:
@@ -227,25 +236,28 @@ class CortexMEmulator:
             trace = np.fromiter(self._trace, dtype=np.int64, count=len(self._trace))
         if trace.size == 0:
             return CallCount(0, 0, {})
-        keys, hits = np.unique(trace, return_counts=True)
+        keys, inverse, hits = np.unique(trace, return_inverse=True, return_counts=True)
         total = 0
         classes: Counter = Counter()
-        for key, h in zip(keys.tolist(), hits.tolist()):
+        per_key = np.zeros(keys.size, np.int64)
+        for i, (key, h) in enumerate(zip(keys.tolist(), hits.tolist())):
             info = self._block_info.get(key)
             if info is None:
                 info = classify_block(bytes(self.uc.mem_read(key & 0xFFFFFFFF, key >> 32)))
                 self._block_info[key] = info
             n, cls = info
+            per_key[i] = n
             total += n * h
             for k, v in cls.items():
                 classes[k] += v * h
+        steps = None if self._steps is None else self._steps.counts(keys, inverse.reshape(-1), per_key)
         # A block that does not start where the previous one ended was reached by a taken branch.
         starts = trace & 0xFFFFFFFF
         ends = starts + (trace >> 32)
         taken = int(np.count_nonzero(starts[1:] != ends[:-1]))
         taken += int(starts[0] != self._entry_pc)
         # + 1: the final return to STOP_ADDR, whose target block never runs.
-        return CallCount(total, taken + 1, {k: int(classes.get(k, 0)) for k in CLASSES})
+        return CallCount(total, taken + 1, {k: int(classes.get(k, 0)) for k in CLASSES}, steps)
 
     def tick(self, samples) -> tuple[int, np.ndarray, CallCount]:
         """One firmware tick on `samples` (n_in int32 values written to fw_in): (status, int16 output, counts)."""

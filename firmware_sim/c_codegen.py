@@ -31,6 +31,7 @@ from .errors import FirmwareSimError
 RUNTIME_DIR = Path(__file__).resolve().parent / "c_runtime"
 STEP_SOURCE = RUNTIME_DIR / "tacmamba_step.c"
 INT32_DOT_MAX_TERMS = (2**31 - 1) // (127 * 32768)     # 515
+STEP_MARK_SECTION = ".tm_step_marks"   # (address, TickStep) word pairs of the Arm build's step markers
 
 _CTYPE = {"int8": "int8_t", "uint8": "uint8_t", "int16": "int16_t", "uint16": "uint16_t", "int32": "int32_t",
           "uint32": "uint32_t", "int64": "int64_t"}
@@ -103,8 +104,11 @@ def _array(name: str, arr: np.ndarray) -> str:
     return f"/* {name}: {list(arr.shape)} */\n{decl} = {{\n{rows}\n}};\n"
 
 
-def generate(image: FirmwareImage, out_dir: Path) -> GeneratedSources:
-    """Write fw_kernel.h, fw_model_data.h and tacmamba_step.c for `image` into `out_dir` (created)."""
+def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> GeneratedSources:
+    """Write fw_kernel.h, fw_model_data.h and tacmamba_step.c for `image` into `out_dir` (created).
+
+    step_marks: an Arm build records the address of every TM_STEP_MARK in the section STEP_MARK_SECTION, for
+    the emulator's per-step breakdown (firmware_sim.step_breakdown)."""
     validate_image(image, "firmware image")
     c = image.config
     D, E, N, K, R, C, L = (c[k] for k in ("d_model", "d_inner", "d_state", "d_conv", "dt_rank", "n_channels",
@@ -156,8 +160,19 @@ def generate(image: FirmwareImage, out_dir: Path) -> GeneratedSources:
         f"#define TM_MULSHIFT_ACC_E {'mulshift32' if acc_e_32 else 'mulshift'}", "",
         "/* numbered tick steps (integer_step.tick_steps.TickStep) */",
         *[f"#define TM_STEP_{s.name} {int(s)}   /* spec {s.spec} */" for s in TickStep],
+        "/* Step markers (generate(step_marks=True), Arm only): a zero-size label whose address and step number",
+        " * go into the non-allocated section " + STEP_MARK_SECTION + ", never into the flash image. It adds no",
+        " * instruction, but GCC schedules no instruction across a volatile asm, so a marked build may run a few",
+        " * more instructions than an unmarked one (firmware_sim.step_breakdown). The assembler macro keeps the asm",
+        " * statement one line: GCC sizes an asm by its lines, and a longer one changed the scan loop's layout. */",
+        f"#define TM_STEP_MARKS {int(step_marks)}",
+        "#if !defined(TM_STEP_MARK) && TM_STEP_MARKS && defined(__arm__)",
+        '__asm__(".macro tm_step_mark step\\n1:\\n.pushsection ' + STEP_MARK_SECTION
+        + ',\\"\\",%progbits\\n.word 1b, \\\\step\\n.popsection\\n.endm");',
+        '#define TM_STEP_MARK(step) __asm__ volatile("tm_step_mark %c0" :: "i"(step))',
+        "#endif",
         "#ifndef TM_STEP_MARK",
-        "#define TM_STEP_MARK(step) ((void)0)   /* a profiling build may define it to record step boundaries */",
+        "#define TM_STEP_MARK(step) ((void)0)",
         "#endif", "",
         LAYER_STRUCT,
     ]

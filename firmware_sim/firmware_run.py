@@ -23,12 +23,14 @@ from .mcu_profiles import MCUProfile
 @dataclass
 class FirmwareRun:
     """result: the loop's per-tick record; kernel: the kernel form that ran; emulator: its summary (None when the
-    numpy kernel ran); wall_s: host seconds the loop took."""
+    numpy kernel ran); wall_s: host seconds the loop took; steps: the per-step breakdown of the worst emulated tick
+    (step_breakdown.steps_list), None without the emulator."""
 
     result: LoopResult
     kernel: TickKernel
     emulator: dict | None
     wall_s: float
+    steps: list[dict] | None = None
 
     @property
     def bit_exact(self) -> bool | None:
@@ -62,7 +64,8 @@ def run_firmware(image, profile: MCUProfile, xq: np.ndarray, loop: LoopConfig, *
     from .tick_kernels import EmulatedTickKernel, ReferenceTickKernel
 
     if emulate:
-        kernel = EmulatedTickKernel(image, profile, work_dir=build_dir, check_reference=check_reference)
+        kernel = EmulatedTickKernel(image, profile, work_dir=build_dir, check_reference=check_reference,
+                                    step_marks=True, bound=loop.bound)
     else:
         kernel = ReferenceTickKernel(image, profile)
     codes = xq if xq.shape[1] > 1 else xq[:, 0]
@@ -81,7 +84,20 @@ def run_firmware(image, profile: MCUProfile, xq: np.ndarray, loop: LoopConfig, *
         bar.close()
         kernel.tick = inner
     wall = time.perf_counter() - t0
-    return FirmwareRun(res, kernel, emulator_summary(kernel, res, profile) if emulate else None, wall)
+    return FirmwareRun(res, kernel, emulator_summary(kernel, res, profile) if emulate else None, wall,
+                       tick_steps(kernel, image) if emulate else None)
+
+
+def tick_steps(kernel, image) -> list[dict] | None:
+    """timing.json's ``steps`` (step_breakdown.steps_list) of the tick with the most instructions; None when the
+    build had no step markers or no tick ran."""
+    from .step_breakdown import step_macs, steps_list
+
+    if kernel.worst_tick_steps is None:
+        return None
+    worst = kernel.worst_tick_steps
+    cpi = kernel.worst_tick_cycles / max(int(worst.sum()), 1)
+    return steps_list(worst, cpi, step_macs(image.config), kernel.step_instructions_sum / max(kernel.ticks_run, 1))
 
 
 def emulator_summary(kernel, res: LoopResult, profile: MCUProfile) -> dict:

@@ -5,7 +5,8 @@
 * HostCTickKernel: the generated C compiled with the host gcc, called through ctypes (fast, always there).
 * EmulatedTickKernel: the generated C cross-compiled for the profile's core and run on the emulated
   MCU (unicorn); per-tick instruction mix from the emulator. Optionally checks every tick against the
-  numpy reference and records whether the whole run was bit-exact.
+  numpy reference and records whether the whole run was bit-exact, and (a build with step markers) splits
+  every tick's instructions by numbered tick step (step_breakdown).
 """
 
 from __future__ import annotations
@@ -136,14 +137,27 @@ class EmulatedTickKernel:
     """The generated C on the emulated MCU of `profile` (its build_cpu)."""
 
     def __init__(self, image: FirmwareImage, profile: MCUProfile, work_dir: Path | None = None,
-                 check_reference: bool = True):
+                 check_reference: bool = True, step_marks: bool = False, bound: str = "nominal"):
+        """step_marks: build with the tick-step markers and record per-step instructions: the sum over the ticks
+        (`step_instructions_sum`) and the split of the tick with the most instructions (`worst_tick_steps`, with
+        its modelled cycles at `bound`, `worst_tick_cycles`)."""
         self._tmp = None
         if work_dir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="fwsim_arm_")
             work_dir = Path(self._tmp.name)
-        gen = generate(image, Path(work_dir) / "src")
+        gen = generate(image, Path(work_dir) / "src", step_marks=step_marks)
         self.build = build_target(gen.sources, gen.out_dir, Path(work_dir) / "build", profile.build_cpu)
-        self.emu = CortexMEmulator(self.build.binary, profile.build_cpu)
+        marks = None
+        if step_marks:
+            from .step_breakdown import read_step_marks
+
+            marks = read_step_marks(self.build.elf)
+        self.emu = CortexMEmulator(self.build.binary, profile.build_cpu, step_marks=marks)
+        self.profile, self.bound = profile, bound
+        self.step_marks = step_marks
+        self.step_instructions_sum = None
+        self.worst_tick_steps = None
+        self.worst_tick_cycles = 0.0
         self.name = f"generated C on {self.emu.name}"
         self.n_out = gen.n_out
         self.requant = wire_requant(image)
@@ -162,6 +176,9 @@ class EmulatedTickKernel:
             self.reference.reset()
         self.mismatched_ticks = 0
         self.ticks_run = 0
+        self.max_instructions = 0
+        self.step_instructions_sum = None
+        self.worst_tick_steps = None
 
     def to_wire(self, out_q):
         return to_wire(out_q, self.requant)
@@ -173,6 +190,13 @@ class EmulatedTickKernel:
     def tick(self, code) -> KernelTick:
         _, out, cnt = self.emu.tick(code)
         self.ticks_run += 1
+        if cnt.steps is not None:
+            self.step_instructions_sum = cnt.steps.copy() if self.step_instructions_sum is None \
+                else self.step_instructions_sum + cnt.steps
+            if self.worst_tick_steps is None or cnt.instructions > self.max_instructions:
+                self.worst_tick_steps = cnt.steps.copy()
+                self.worst_tick_cycles = self.profile.cycles_for(cnt.classes, cnt.taken_branches,
+                                                                 self.flash_weight_bytes, self.bound)
         self.max_instructions = max(self.max_instructions, cnt.instructions)
         self.fp_instructions += cnt.classes.get("fp", 0)
         if self.reference is not None:

@@ -30,5 +30,7 @@ SECTIONS
     . = ALIGN(4);
     _ebss = .;
   } > RAM
+  /* the step markers' (address, step) table: kept for the emulator's step breakdown, not loaded */
+  .tm_step_marks 0 (INFO) : { KEEP(*(.tm_step_marks)) }
   /DISCARD/ : { *(.ARM.exidx*) *(.comment) }
 }

@@ -6,7 +6,8 @@
  * firmware image. Integer arithmetic only: no float, no libm, no malloc; all buffers are static.
  * The numpy specification is integer_step/reference.py; tests require bit-exact agreement.
  * TM_STEP_MARK(TM_STEP_x) opens each numbered tick step (integer_step/tick_steps.py): the same numbers as
- * the numpy kernels and the ONNX graphs; the marker compiles to nothing unless a build defines it.
+ * the numpy kernels and the ONNX graphs. In a build generated with step markers (Arm only) a marker is a
+ * zero-size label recorded in a non-allocated section (fw_model_data.h); otherwise it compiles to nothing.
  *
  * C99 notes. Signed overflow is undefined: every product below is kept inside the bounds the spec
  * states (int64 where the bound exceeds 2^31). Left-shifting a negative value is undefined, so SHL
@@ -406,6 +407,7 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
      * open once per e. */
     for (int e = 0; e < TM_E; e++) {
         /* 6. dt_proj + softplus -> Delta (Q26) */
+        TM_STEP_MARK(TM_STEP_X_PROJ_DELTA);
         const int8_t *wr = P->dt_w + e * TM_R;
         i64 acc = P->dt_b[e];
         for (int r = 0; r < TM_R; r++) acc += (i32)wr[r] * (i32)dr[r];
