@@ -1,0 +1,86 @@
+"""NativeStep (firmware_sim.native_step): the generated integer C built with the host cc, bit-exact with the numpy
+ReferenceStep over a 2000-tick stream, with the ReferenceStep call shape; the cache and the no-compiler fallback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_sim.cross_build import have_host_gcc
+from integer_step import KernelInputError, ReferenceStep, quantize_input
+from tactile_data import GeneratorConfig, generate_batch
+
+needs_cc = pytest.mark.skipif(not have_host_gcc(), reason="host C compiler missing")
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    from firmware_sim.native_step import CACHE_ENV
+
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+@needs_cc
+def test_native_step_bit_exact_with_reference_over_2000_ticks(default_image, cache):
+    from firmware_sim.native_step import NativeStep
+
+    x, _ = generate_batch(GeneratorConfig(task="button", length_ticks=2000), 1, 5)
+    xq = quantize_input(x[0])
+    native, ref = NativeStep(default_image), ReferenceStep(default_image)
+    sn, sr = native.init_state(1), ref.init_state(1)
+    feats_n, feats_r = [], []
+    for t in range(xq.shape[0]):
+        fn, sn = native.step(xq[t:t + 1], sn)
+        fr, sr = ref.step(xq[t:t + 1], sr)
+        feats_n.append(fn.copy())
+        feats_r.append(fr)
+    fn_all, fr_all = np.concatenate(feats_n), np.concatenate(feats_r)
+    mism = np.flatnonzero((fn_all != fr_all).any(axis=1))
+    assert mism.size == 0, f"native step differs from ReferenceStep at ticks {mism[:10]}"
+    assert np.unique(fn_all[:, 0]).size > 50
+    assert np.array_equal(sn.revin, sr.revin)
+    assert all(np.array_equal(a, b) for a, b in zip(sn.ssm + sn.conv, sr.ssm + sr.conv))
+
+
+@needs_cc
+def test_same_call_shape_state_untouched_batch_and_foreign_state(default_image, cache):
+    from firmware_sim.native_step import NativeStep
+
+    native, ref = NativeStep(default_image), ReferenceStep(default_image)
+    xq = quantize_input(np.array([[0.5], [3.0], [-1.0]]))
+    st = ref.init_state(3)                        # a numpy kernel's state is accepted (packed)
+    for _ in range(3):
+        fn, sn = native.step(xq, st)
+        fr, sr = ref.step(xq, st)
+        assert fn.shape == (3, native.n_out) and fn.dtype == np.int16 and np.array_equal(fn, fr)
+        st = sr
+    before = [a.copy() for a in sn.ssm]
+    native.step(xq, sn)                           # the given state is never modified
+    assert all(np.array_equal(a, b) for a, b in zip(before, sn.ssm))
+    with pytest.raises(KernelInputError, match="21-bit"):
+        native.step(np.array([[1 << 20]], np.int64), native.init_state(1))
+    with pytest.raises(KernelInputError, match="shape"):
+        native.step(np.zeros((1, 2), np.int32), native.init_state(1))
+
+
+@needs_cc
+def test_library_is_cached_by_image_and_source(default_image, tiny_image, cache):
+    from firmware_sim.native_step import NativeStep
+
+    a, b, c = NativeStep(default_image), NativeStep(default_image), NativeStep(tiny_image)
+    assert a.library == b.library and a.library.parent.parent == cache
+    assert c.library != a.library
+    assert not [p for p in cache.iterdir() if p.name.startswith(".build-")]    # no build leftovers
+
+
+def test_no_compiler_falls_back_with_one_note_or_a_named_error(default_image, cache, monkeypatch, capsys):
+    from firmware_sim import native_step
+
+    monkeypatch.setattr(native_step, "host_compiler", lambda: None)
+    with pytest.raises(native_step.NativeStepUnavailable, match="no C compiler"):
+        native_step.load_step(default_image, native=True)
+    step = native_step.load_step(default_image)
+    assert isinstance(step, ReferenceStep)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "numpy integer step" in err
