@@ -1,8 +1,9 @@
 """One simulated firmware run: pick the kernel form, run the 100 Hz loop over the Q12 force samples, summarise.
 
 With the Arm toolchain the step runs as generated C on the emulated core of the profile and, unless told not
-to, is compared tick by tick with the numpy integer kernel; without it the numpy kernel runs and the MAC cycle
-model prices each tick (``instruction_source`` "model").
+to, is compared tick by tick with the numpy integer kernel; without it the integer step runs on the host (the
+native C step when a C compiler exists, else numpy: the same integers) and the calibrated cycle estimate prices
+each tick (``instruction_source`` "model"). timing.json's ``kernel`` names the form that ran.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def run_firmware(image, profile: MCUProfile, xq: np.ndarray, loop: LoopConfig, *
         kernel = EmulatedTickKernel(image, profile, work_dir=build_dir, check_reference=check_reference,
                                     step_marks=True, bound=loop.bound)
     else:
-        kernel = ReferenceTickKernel(image, profile)
+        kernel = ReferenceTickKernel(image, profile, native=None)     # the fastest host form of the same integers
     codes = xq if xq.shape[1] > 1 else xq[:, 0]
     bar = progress(total=len(codes), desc=f"firmware loop on {profile.name}", unit="tick", quiet=quiet)
     inner = kernel.tick

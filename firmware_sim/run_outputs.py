@@ -41,7 +41,7 @@ def write_run_outputs(out_dir: Path, run: FirmwareRun, *, image, force_N: np.nda
     out_dir = Path(out_dir)
     res, kernel = run.result, run.kernel
     timing = timing_dict(res, kernel.ram_state_bytes, kernel.flash_weight_bytes, run.emulator,
-                         {**extra, "wall_s": run.wall_s})
+                         {**extra, "wall_s": run.wall_s, "kernel": kernel.name})
     if run.steps is not None:
         from .step_breakdown import plot_steps, steps_markdown
 

@@ -1,7 +1,8 @@
 """The three runnable forms of the integer step behind one interface (firmware_loop.TickKernel).
 
-* ReferenceTickKernel: the numpy specification (integer_step.ReferenceStep); cycles from `cycle_estimate`
-  (fitted on emulator measurements of this kernel: an estimate, labelled so).
+* ReferenceTickKernel: the numpy specification (integer_step.ReferenceStep), or with native=None/True the same
+  integers from the generated C on the host (native_step.NativeStep, bit-exact, ~50x faster); cycles from
+  `cycle_estimate` (fitted on emulator measurements of this kernel: an estimate, labelled so).
 * HostCTickKernel: the generated C compiled with the host gcc, called through ctypes (fast, always there).
 * EmulatedTickKernel: the generated C cross-compiled for the profile's core and run on the emulated
   MCU (unicorn); per-tick instruction mix from the emulator. Optionally checks every tick against the
@@ -59,15 +60,21 @@ def to_wire(out_q: np.ndarray, requant: tuple[int, int, int]) -> np.ndarray:
 
 
 class ReferenceTickKernel:
-    """The numpy reference step on one stream; kernel cycles per tick from the calibrated estimate
-    (`cycle_source` "estimate"; `cycle_estimate` holds its nominal/low/high band)."""
+    """The integer step on one stream without the emulator; kernel cycles per tick from the calibrated estimate
+    (`cycle_source` "estimate"; `cycle_estimate` holds its nominal/low/high band).
 
-    def __init__(self, image: FirmwareImage, profile: MCUProfile | None = None):
+    native: False the numpy ReferenceStep; None the fastest available (NativeStep when a C compiler exists, else
+    numpy with one note); True NativeStep or native_step.NativeStepUnavailable. All give the same integers."""
+
+    def __init__(self, image: FirmwareImage, profile: MCUProfile | None = None, native: bool | None = False):
         from tacmamba.config import EncoderConfig
         from tacmamba.model_cost import step_cost
 
-        self.kernel = Stream(ReferenceStep(image))
-        self.name = "numpy integer reference"
+        from .native_step import load_step
+
+        step = load_step(image, native=native)
+        self.kernel = Stream(step)
+        self.name = "numpy integer reference" if isinstance(step, ReferenceStep) else step.name
         self.n_out = self.kernel.n_out
         self.requant = wire_requant(image)
         self.frac_bits = self.requant[0]

@@ -84,3 +84,15 @@ def test_no_compiler_falls_back_with_one_note_or_a_named_error(default_image, ca
     assert isinstance(step, ReferenceStep)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "numpy integer step" in err
+
+
+@needs_cc
+def test_host_tick_kernel_uses_the_native_step_with_the_same_integers(default_image, cache):
+    from firmware_sim.tick_kernels import ReferenceTickKernel
+
+    fast, numpy_k = ReferenceTickKernel(default_image, native=None), ReferenceTickKernel(default_image)
+    assert fast.name.startswith("native") and numpy_k.name == "numpy integer reference"
+    fast.reset()
+    numpy_k.reset()
+    for v in (np.arange(40) * 997) % 40000:
+        assert np.array_equal(fast.tick(int(v)).out, numpy_k.tick(int(v)).out)
