@@ -116,32 +116,40 @@ class NativeStep(StepKernel):
         self._x = np.zeros(64, np.int64)             # input buffer, grown on demand
         self._x_addr = self._x.ctypes.data
         self._last = None                            # (block address, revin, conv views, ssm views) of the last result
+        self._dtypes: dict[int, np.dtype] = {}
 
-    def _layout(self, rows: int) -> tuple[int, int, int, int]:
-        """Byte offsets (conv, ssm, feature, total) of a state block of `rows` rows (host_step.c)."""
-        def a8(n):
-            return (n + 7) & ~7
-        off_conv = a8(rows * 32)
-        off_ssm = off_conv + a8(self.n_layers * rows * self.E * (self.K - 1) * 2)
-        off_out = off_ssm + a8(self.n_layers * rows * self.E * self.N * np.dtype(self.state_dtype).itemsize)
-        return off_conv, off_ssm, off_out, off_out + a8(rows // self.C * self.n_out * 2)
+    def _block_dtype(self, rows: int) -> np.dtype:
+        """The state block of `rows` rows as one structured dtype (host_step.c's layout; each part 8-byte aligned):
+        fields revin (rows, 4) int64, conv (L, rows, E, K-1) int16, ssm (L, rows, E, N), feat (batch, C*D) int16.
+        Cached per size: a block is then one allocation and four field views."""
+        dt = self._dtypes.get(rows)
+        if dt is None:
+            def a8(n):
+                return (n + 7) & ~7
+            L, E, K, N = self.n_layers, self.E, self.K, self.N
+            sd = np.dtype(self.state_dtype)
+            off_conv = a8(rows * 32)
+            off_ssm = off_conv + a8(L * rows * E * (K - 1) * 2)
+            off_out = off_ssm + a8(L * rows * E * N * sd.itemsize)
+            dt = np.dtype({"names": ["revin", "conv", "ssm", "feat"],
+                           "formats": [("<i8", (rows, 4)), ("<i2", (L, rows, E, K - 1)), (sd.newbyteorder("<"),
+                                                                                          (L, rows, E, N)),
+                                       ("<i2", (rows // self.C, self.n_out))],
+                           "offsets": [0, off_conv, off_ssm, off_out],
+                           "itemsize": off_out + a8(rows // self.C * self.n_out * 2)})
+            self._dtypes[rows] = dt
+        return dt
 
-    def _block(self, rows: int):
+    def _block(self, rows: int, zero: bool = False):
         """A new state block: (block, address, IntegerState of views, feature view)."""
-        off_conv, off_ssm, off_out, total = self._layout(rows)
-        blk = np.empty(total, np.uint8)
-        L, E = self.n_layers, self.E
-        conv = blk[off_conv:off_conv + L * rows * E * (self.K - 1) * 2].view(np.int16).reshape(L, rows, E, self.K - 1)
-        n_ssm = L * rows * E * self.N * np.dtype(self.state_dtype).itemsize
-        ssm = blk[off_ssm:off_ssm + n_ssm].view(self.state_dtype).reshape(L, rows, E, self.N)
-        st = IntegerState(blk[:rows * 32].view(np.int64).reshape(rows, 4), list(conv), list(ssm))
-        feat = blk[off_out:off_out + rows // self.C * self.n_out * 2].view(np.int16).reshape(-1, self.n_out)
-        return blk, blk.ctypes.data, st, feat
+        blk = (np.zeros if zero else np.empty)((), self._block_dtype(rows))
+        conv, ssm = blk["conv"], blk["ssm"]
+        st = IntegerState(blk["revin"], list(conv), list(ssm))
+        return blk, blk.ctypes.data, st, blk["feat"]
 
     def init_state(self, batch: int = 1) -> IntegerState:
         """All-zero state for `batch` streams, as a state block (the fast input of `step`)."""
-        blk, addr, st, _ = self._block(int(batch) * self.C)
-        blk[:] = 0
+        blk, addr, st, _ = self._block(int(batch) * self.C, zero=True)
         self._last = (addr, st.revin, tuple(st.conv), tuple(st.ssm))
         return st
 
