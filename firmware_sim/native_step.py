@@ -47,7 +47,7 @@ LIB_NAME = "libtacmamba_native_step.so"
 
 
 class NativeStepUnavailable(ToolchainMissing):
-    """No C compiler (`cc`) on PATH, so the native step cannot be built."""
+    """The native step cannot be built here: no C compiler (`cc`) on PATH, a compile error, or no writable cache."""
 
 
 def host_compiler() -> str | None:
@@ -67,7 +67,11 @@ def _build(image: FirmwareImage, cc: str) -> Path:
     """The cached library of `image`, building it first if needed (atomic: temp dir + rename)."""
     crc = image_crc32(encode_image(image, "firmware image"))
     root = cache_root()
-    root.mkdir(parents=True, exist_ok=True)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NativeStepUnavailable(f"cannot create the native step cache {root} ({exc.strerror}); set "
+                                    f"{CACHE_ENV} to a writable directory") from exc
     with tempfile.TemporaryDirectory(prefix=".build-", dir=root) as tmp:
         tmp = Path(tmp)
         gen = generate(image, tmp / "src")
@@ -84,8 +88,8 @@ def _build(image: FirmwareImage, cc: str) -> Path:
                "-o", str(lib)]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
-            raise ToolchainMissing(f"native step build failed (exit {proc.returncode}): {' '.join(cmd)}\n"
-                                   f"{proc.stderr.strip()}")
+            first = " | ".join(proc.stderr.strip().splitlines()[:3])
+            raise NativeStepUnavailable(f"the native step did not compile with {cc} (exit {proc.returncode}): {first}")
         final.parent.mkdir(parents=True, exist_ok=True)
         staged = final.parent / f".{LIB_NAME}.{os.getpid()}.tmp"
         shutil.copyfile(lib, staged)

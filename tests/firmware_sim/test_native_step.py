@@ -96,3 +96,14 @@ def test_host_tick_kernel_uses_the_native_step_with_the_same_integers(default_im
     numpy_k.reset()
     for v in (np.arange(40) * 997) % 40000:
         assert np.array_equal(fast.tick(int(v)).out, numpy_k.tick(int(v)).out)
+
+
+def test_unwritable_cache_is_a_named_error(default_image, tmp_path, monkeypatch):
+    from firmware_sim import native_step
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv(native_step.CACHE_ENV, str(blocker / "cache"))
+    monkeypatch.setattr(native_step, "host_compiler", lambda: "cc")
+    with pytest.raises(native_step.NativeStepUnavailable, match=native_step.CACHE_ENV):
+        native_step.NativeStep(default_image)
