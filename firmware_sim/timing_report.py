@@ -16,7 +16,7 @@ def timing_dict(res: LoopResult, ram_state_bytes: int, flash_weight_bytes: int,
     us_per_tick the same in microseconds; budget_utilization_max is the worst tick over the 10 ms period (1.0 = the
     whole period); link_bytes_per_s is wire bytes over device time; the RAM/flash sizes are bytes.
     An emulated run adds (run_outputs) `steps`: [{"name", "instructions", "cycles", "macs", ...}] per numbered tick
-    step of the worst tick (step_breakdown.steps_list), and `kernel`, the name of the kernel form that ran."""
+    step of the worst tick (step_breakdown.steps_list); every run adds `kernel`, the kernel form that ran."""
     p = res.profile
     ran = res.busy_cycles[res.start >= 0]
     if ran.size == 0:
