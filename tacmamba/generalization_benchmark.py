@@ -84,6 +84,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--checkpoint", default=None, metavar="CK",
                    help="evaluate this trained TacMamba checkpoint (tacmamba train) instead of training")
     p.add_argument("--quick", action="store_true", help="the Makefile demo's training size (minutes)")
+    p.add_argument("--save-checkpoint", action="store_true",
+                   help="also write the trained TacMamba as DIR/tacmamba.ckpt (for a later --checkpoint)")
     p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)
     steps = bounded_int(0, MAX_STEPS, "steps")
     p.add_argument("--stage1-steps", type=steps, default=None)
@@ -219,9 +221,10 @@ def _predict(model, head, name: str, episodes: list[ScoredEpisode]) -> np.ndarra
 
 # ----------------------------------------------------------------------------- benchmark
 
-def _trained_models(models, checkpoint, overrides: dict, seed: int, tiny: bool, split, progress: bool, stage: Path):
+def _trained_models(models, checkpoint, overrides: dict, seed: int, tiny: bool, split, progress: bool,
+                    save_to: Path | None):
     """[(name, model, readout, n_count)] and the recipes: the checkpoint loaded, or every model trained on the
-    split's training switches (TacMamba's training state saved as ``tacmamba.ckpt``, for --checkpoint)."""
+    split's training switches (TacMamba's training state saved to `save_to` if given, for --checkpoint)."""
     from .accuracy_benchmark import default_config
     from .train_config import with_overrides
     from .training import train
@@ -236,7 +239,7 @@ def _trained_models(models, checkpoint, overrides: dict, seed: int, tiny: bool, 
         cfg = with_overrides(default_config(m, "button", seed, tiny), **overrides)
         t1 = time.perf_counter()
         res = train(cfg, progress=progress, pools=training_pools(cfg, list(split.train_tactile)),
-                    checkpoint_path=stage / "tacmamba.ckpt" if m == "tacmamba" else None)
+                    checkpoint_path=save_to if m == "tacmamba" else None)
         recipes[m] = {"train_config": cfg.to_dict(), "train_seconds": time.perf_counter() - t1,
                       "train_switches": "the split's training tactile switches only"}
         trained.append((m, res.model, res.readout, cfg.n_count))
@@ -245,7 +248,8 @@ def _trained_models(models, checkpoint, overrides: dict, seed: int, tiny: bool, 
 
 def run_benchmark(models=("tacmamba",), out_dir=DEFAULT_OUT, overrides: dict | None = None, quick: bool = False,
                   tiny: bool = False, checkpoint: str | None = None, seed: int = 0, test_episodes: int = 8,
-                  ticks: int = 5000, overwrite: bool = False, progress: bool = True, command_line: str = "") -> dict:
+                  ticks: int = 5000, overwrite: bool = False, progress: bool = True, command_line: str = "",
+                  save_checkpoint: bool = False) -> dict:
     """Train (or load) every model, score it on every split, write generalization.json / .md whole."""
     import torch
 
@@ -262,7 +266,8 @@ def run_benchmark(models=("tacmamba",), out_dir=DEFAULT_OUT, overrides: dict | N
     base.update({k: v for k, v in (overrides or {}).items() if v is not None})
     with staged_output_dir(out_dir, COMMAND, overwrite=overwrite,
                            inputs=[checkpoint] if checkpoint else ()) as stage:
-        trained, recipes = _trained_models(models, checkpoint, base, seed, tiny, split, progress, stage)
+        trained, recipes = _trained_models(models, checkpoint, base, seed, tiny, split, progress,
+                                           stage / "tacmamba.ckpt" if save_checkpoint else None)
         rows = []
         for name, desc, episodes in build_splits(split, test_episodes, ticks):
             for m, model, head, n_count in trained:
@@ -333,8 +338,9 @@ def _command_line(args) -> str:
         parts += ["--test-episodes", str(args.test_episodes)]
     if args.ticks != 5000:
         parts += ["--ticks", str(args.ticks)]
-    parts += [f for f, on in (("--quick", args.quick), ("--tiny", args.tiny), ("--overwrite", args.overwrite),
-                              ("--quiet", args.quiet)) if on]
+    flags = (("--quick", args.quick), ("--tiny", args.tiny), ("--save-checkpoint", args.save_checkpoint),
+             ("--overwrite", args.overwrite), ("--quiet", args.quiet))
+    parts += [f for f, on in flags if on]
     return " ".join(parts)
 
 
@@ -354,7 +360,7 @@ def run(args) -> int:
         with_overrides(default_config(m, "button", args.seed, args.tiny), **base)   # validate every recipe first
     rep = run_benchmark(models, args.out, overrides, args.quick, args.tiny, args.checkpoint, args.seed,
                         args.test_episodes, args.ticks, args.overwrite, progress=not args.quiet,
-                        command_line=_command_line(args))
+                        command_line=_command_line(args), save_checkpoint=args.save_checkpoint)
     print(report_markdown(rep))
     print(f"wrote {Path(args.out) / 'generalization.json'} and {Path(args.out) / 'generalization.md'}")
     return 0

@@ -15,7 +15,7 @@ TINY = ["--tiny", "--test-episodes", "2", "--ticks", "600", "--quiet"]
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("gen") / "run"
-    assert main(["bench-generalization", "--out", str(out), *TINY]) == 0
+    assert main(["bench-generalization", "--out", str(out), "--save-checkpoint", *TINY]) == 0
     return out
 
 
