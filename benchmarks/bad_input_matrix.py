@@ -309,7 +309,9 @@ def run_case(case: Case, fx: Fixtures, scratch: Path) -> dict:
                 if hashlib.sha256(getattr(fx, a).read_bytes()).hexdigest() != fx_before[a]]
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
     traceback = "Traceback (most recent call last)" in stderr
-    first = next((ln for ln in lines if ln.startswith("error:")), lines[0] if lines else "")
+    # the message a user reads: ours start "error:", argparse's "prog: error:" after its usage lines
+    first = next((ln for ln in lines if ln.startswith("error:")),
+                 next((ln for ln in lines if ": error:" in ln), lines[0] if lines else ""))
     return {
         "case": case.name,
         "command": "python -m " + " ".join(a.replace(str(d), "DIR").replace(str(fx.root), "FIXTURES") for a in args),

@@ -15,11 +15,24 @@ from __future__ import annotations
 import os
 import shutil
 
+import pytest
+
 # One intra-op thread per test process: on a shared 2-core machine a second torch thread made step loops
 # ~30x slower (thread oversubscription), and the tests measure behaviour, not speed. Set before torch loads.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import pytest
+
+@pytest.fixture(scope="session", autouse=True)
+def native_step_cache(tmp_path_factory):
+    """The native host step's build cache in the session's temporary folder, not the user's ~/.cache."""
+    old = os.environ.get("TACMAMBA_NATIVE_CACHE")
+    os.environ["TACMAMBA_NATIVE_CACHE"] = str(tmp_path_factory.mktemp("native_step_cache"))
+    yield
+    if old is None:
+        os.environ.pop("TACMAMBA_NATIVE_CACHE", None)
+    else:
+        os.environ["TACMAMBA_NATIVE_CACHE"] = old
+
 
 ARM_PACKAGES = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi; pip install unicorn"
 
