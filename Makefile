@@ -37,7 +37,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: venv toolchain
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --durations=15
 
 lint: venv
 	$(PY) -m ruff check .
