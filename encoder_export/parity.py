@@ -1,7 +1,7 @@
 """Rollout comparisons over long tactile streams: ONNX fp32 vs torch, quantized ONNX vs float, integer kernel
 vs float, and quantized ONNX vs the integer kernel in LSB.
 
-Metrics (per the issue): relative state error ||s_q - s_f|| / ||s_f|| and cosine of the concatenated SSM
+Metrics: relative state error ||s_q - s_f|| / ||s_f|| and cosine of the concatenated SSM
 states of all layers after the last tick; the fp32 check takes the max over ticks and state tensors.
 The quantized ONNX (`step_int8.onnx`, onnx_integer.py) carries the firmware's integer states; they are
 dequantized with the image's scales for the comparison with the float step.

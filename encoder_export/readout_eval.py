@@ -1,6 +1,6 @@
 """Readout accuracy of float vs quantized features: the accuracy drop the quantization costs.
 
-Protocol (the data issue's count evaluation): held-out episodes of the checkpoint's task from
+Protocol (the count evaluation of `tacmamba eval`): held-out episodes of the checkpoint's task from
 tactile_data's generator, L = 5000 ticks; at every 25th tick from tick 100 a readout predicts
 label_count (events so far, clipped to the readout's classes) from the encoder feature, and accuracy
 is the fraction of correct queries. The readout is the checkpoint's trained `tacmamba.readout.Readout`

@@ -25,7 +25,7 @@ from .errors import ConfigFileError, ParameterError
 from .fasteners import SCREWS, screw
 from .param_checks import check_choice, check_field_types, check_range, check_rule
 
-# Thinnest walls we allow. FDM/SLA printing of PLA/PETG/resin holds 0.8 mm (issue requirement);
+# Thinnest walls we allow. FDM/SLA printing of PLA/PETG/resin holds 0.8 mm;
 # cast silicone (Ecoflex / Dragon Skin class, poured into a printed mould) tears on demoulding
 # below about 1.5 mm, which is our stated minimum for cast parts.
 PRINTED_MIN_WALL_MM = 0.8
