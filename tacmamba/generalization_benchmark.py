@@ -41,7 +41,7 @@ from .train_config import MAX_EPISODES, MAX_STEPS, MAX_WINDOW_TICKS, MODELS, NON
 
 COMMAND = "tacmamba bench-generalization"
 DEFAULT_OUT = "reports/generalization"
-# targets for TacMamba, split name -> (per-tick count accuracy, final count exact): a click counts whatever the press
+# targets for TacMamba: split name -> (per-tick count accuracy, final count exact); None = no target
 TARGETS = {"leave_switches_out": (0.95, 0.90), "independent_held_out_switches": (0.95, 0.90),
            "out_of_range_slow": (0.90, None), "out_of_range_fast_hard": (0.90, None)}
 # the Makefile's demo training size: minutes instead of the default recipe's half hour
