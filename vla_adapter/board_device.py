@@ -167,7 +167,7 @@ class QemuBoardDevice:
         while not self._stop.is_set():
             if self._replug_off_s is not None:
                 off, self._replug_off_s = self._replug_off_s, None
-                self._stop.wait(off)       # the board's sample queue drains: the reset falls between two samples
+                self._stop.wait(off)       # the pause a replug makes; the board applies the reset in stream order
                 try:
                     os.write(self._w, encode_frame(CommandFrame(self.replugs + 1, Command.RESET_ENCODER)))
                 except OSError as exc:

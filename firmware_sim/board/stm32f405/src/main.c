@@ -85,12 +85,33 @@ static void step(const int32_t *code, uint64_t time_us, uint32_t sample_seq) {
     (void)sample_seq;
 }
 
+static void reset_encoder(void) {
+    fw_init();
+    generation++;
+    state_seq = 0u;
+}
+
+#ifdef FW_INPUT_REPLAY
+/* A reset takes effect in stream order: after the samples that arrived before it and still wait in the queue,
+ * so the host can say exactly which sample the fresh state starts at. A second reset while one is pending moves
+ * it to the newer position (one generation bump): the host sends one reset per replug. */
+static int reset_pending;
+static uint32_t reset_at; /* queue index whose sample is the first one after the reset */
+#endif
+
 static void handle_frame(const tw_frame_t *f) {
     if (f->type == TW_TYPE_COMMAND) {
         if (f->command == TW_CMD_RESET_ENCODER) {
-            fw_init();
-            generation++;
-            state_seq = 0u;
+#ifdef FW_INPUT_REPLAY
+            if (q_tail == q_head) {
+                reset_encoder();
+            } else {
+                reset_pending = 1;
+                reset_at = q_head;
+            }
+#else
+            reset_encoder();
+#endif
         } else if (f->command == TW_CMD_SET_STREAM) {
             stream = (uint8_t)f->argument;
         }
@@ -140,6 +161,10 @@ static void run_tick(uint32_t edge) {
     if (q_tail == q_head) {
         counters[CNT_TICKS_WITHOUT_SAMPLE]++;
         return;
+    }
+    if (reset_pending && q_tail == reset_at) {
+        reset_pending = 0;
+        reset_encoder();
     }
     sample_t *s = &queue[q_tail];
     step(s->code, s->time_us, s->seq);
