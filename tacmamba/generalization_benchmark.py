@@ -32,7 +32,6 @@ from tacbase.atomic_output import atomic_write_json, atomic_write_text, staged_o
 from tacbase.cli_runner import add_quiet, bounded_int
 from tacbase.markdown_table import markdown_table
 from tactile_data.independent_presses import PressProcessConfig, click_visible, generate_press_episodes
-from tactile_data.phase_segmentation import segment_index, segment_phases
 from tactile_data.switch_splits import SPLIT_SEED, leave_switches_out
 from tactile_data.task_generators import GeneratorConfig, generate_episode
 
@@ -106,28 +105,10 @@ def add_parser(subparsers) -> None:
 
 # ----------------------------------------------------------------------------- data
 
-def _pool(task: str, n: int, ticks: int, seed: int, attempts, curves):
-    """A training :class:`~tacmamba.window_sampling.Pool` of the project's generator on `curves` only."""
-    from .window_sampling import Pool
-    rng = np.random.default_rng(seed)
-    gcfg = GeneratorConfig(task=task, length_ticks=ticks, attempts_per_5000=tuple(attempts))
-    xs, cs, ps, ss = [], [], [], []
-    for _ in range(int(n)):
-        ep = generate_episode(gcfg, rng, curves)
-        xs.append(ep.force_N)
-        cs.append(ep.labels["label_count"])
-        ps.append(ep.labels["label_phase"])
-        ss.append(segment_index(segment_phases(ep.force_N)))
-    return Pool(np.stack(xs)[..., None].astype(np.float32), np.stack(cs), np.stack(ps), np.stack(ss))
-
-
 def training_pools(cfg, curves):
     """(short, long) pools as :func:`tacmamba.window_sampling.make_pools` builds them, on `curves` only."""
-    from .window_sampling import LONG_POOL_SEED, SHORT_POOL_SEED
-    return (_pool(cfg.task, cfg.n_short_episodes, cfg.short_window_ticks, SHORT_POOL_SEED,
-                  cfg.short_attempts_per_5000, curves),
-            _pool(cfg.task, cfg.n_train_episodes, cfg.window_ticks, LONG_POOL_SEED, cfg.train_attempts_per_5000,
-                  curves))
+    from .window_sampling import make_pools
+    return make_pools(cfg, quiet=True, curves=list(curves))
 
 
 def _generator_episodes(curves, n: int, ticks: int, seed: int) -> list[ScoredEpisode]:

@@ -39,10 +39,11 @@ class Pool:
 
 
 def make_pool(task: str, n: int, ticks: int, seed: int, attempts_per_5000=(2, 5), desc: str | None = None,
-              quiet: bool = True) -> Pool:
+              quiet: bool = True, curves=None) -> Pool:
     """`n` generated episodes of `ticks` 100 Hz ticks of `task` (generator seed `seed`), stacked as a :class:`Pool`.
 
-    `desc` labels a progress bar (drawn only when stderr is a terminal and not `quiet`).
+    `desc` labels a progress bar (drawn only when stderr is a terminal and not `quiet`); `curves` restricts the
+    generator to those switch curves (default: all its click curves), e.g. a leave-switches-out training side.
     """
     if int(n) < 1:
         raise ConfigError(f"make_pool: n = {n!r} episodes of {task!r}: expected at least 1 (no window to draw from)")
@@ -50,7 +51,7 @@ def make_pool(task: str, n: int, ticks: int, seed: int, attempts_per_5000=(2, 5)
     gcfg = GeneratorConfig(task=task, length_ticks=ticks, attempts_per_5000=tuple(attempts_per_5000))
     xs, cs, ps, ss = [], [], [], []
     for _ in progress(range(n), desc=desc, quiet=quiet or desc is None):
-        ep = generate_episode(gcfg, rng)
+        ep = generate_episode(gcfg, rng, curves)
         xs.append(ep.force_N)
         cs.append(ep.labels["label_count"])
         ps.append(ep.labels["label_phase"])
@@ -58,13 +59,13 @@ def make_pool(task: str, n: int, ticks: int, seed: int, attempts_per_5000=(2, 5)
     return Pool(np.stack(xs)[..., None].astype(np.float32), np.stack(cs), np.stack(ps), np.stack(ss))
 
 
-def make_pools(cfg, quiet: bool = True) -> tuple[Pool, Pool]:
+def make_pools(cfg, quiet: bool = True, curves=None) -> tuple[Pool, Pool]:
     """(short, long) training pools of a :class:`~tacmamba.train_config.TrainConfig`: dense short windows
-    (Stage 1 and the first readout steps) and long windows of the evaluation's length."""
+    (Stage 1 and the first readout steps) and long windows of the evaluation's length; `curves` as in make_pool."""
     short = make_pool(cfg.task, cfg.n_short_episodes, cfg.short_window_ticks, SHORT_POOL_SEED,
-                      cfg.short_attempts_per_5000, desc="short training windows", quiet=quiet)
+                      cfg.short_attempts_per_5000, desc="short training windows", quiet=quiet, curves=curves)
     long = make_pool(cfg.task, cfg.n_train_episodes, cfg.window_ticks, LONG_POOL_SEED, cfg.train_attempts_per_5000,
-                     desc="long training windows", quiet=quiet)
+                     desc="long training windows", quiet=quiet, curves=curves)
     return short, long
 
 
