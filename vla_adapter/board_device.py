@@ -249,15 +249,22 @@ class QemuBoardDevice:
         bit against the numpy integer kernel on the same samples (a read's device_time_us names its sample)."""
         expected = self.expected_states()
         checked = exact = 0
+        mismatched = []
         for r in reads:
             if r.state is None or r.device_time_us not in self._sent_k:
                 continue
             checked += 1
-            exact += bool(np.array_equal(r.state, expected[self._sent_k[r.device_time_us]]))
+            k = self._sent_k[r.device_time_us]
+            if np.array_equal(r.state, expected[k]):
+                exact += 1
+            else:
+                mismatched.append({"sample": k, "encoder_generation": r.encoder_generation,
+                                   "max_abs_diff": float(np.max(np.abs(r.state - expected[k])))})
         return {"kind": self.kind, "board": self.board.name, "qemu_machine": self.board.qemu_machine,
                 "image": str(self.image_path), "firmware_sizes_bytes": self.sizes,
                 "frames_sent": (self.final_counters or {}).get("state_frames_sent"),
                 "samples_sent": self.samples_sent, "overruns": self.overruns,
                 "replugs": self.replugs, "encoder_step_ms_p50": None, "encoder_step_ms_max": None,
                 "policy_reads_checked": checked, "policy_reads_bit_exact": exact,
+                "policy_reads_mismatched": mismatched, "resets_before_sample": list(self._resets_at),
                 "board_counters": self.final_counters}

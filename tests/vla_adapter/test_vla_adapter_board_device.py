@@ -39,7 +39,7 @@ def test_demo_runs_through_the_board_in_qemu(tiny_fwimg, tmp_path):
     assert all(t["sample_to_token_ms"] > 0 for t in ticks if t["valid"])
     dev = data["device"]
     # every state a policy step read is the numpy integer kernel's on the samples the board was fed, bit for bit
-    assert dev["policy_reads_checked"] >= 3 and dev["policy_reads_bit_exact"] == dev["policy_reads_checked"]
+    assert dev["policy_reads_checked"] >= 3 and dev["policy_reads_bit_exact"] == dev["policy_reads_checked"], dev
     assert dev["replugs"] == 1 and data["link_counters"]["generation_changes"] == 1
     assert data["link_counters"]["crc_errors"] == 0 and data["link_counters"]["seq_gaps"] == 0
     board = dev["board_counters"]
