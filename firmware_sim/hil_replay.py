@@ -37,7 +37,7 @@ from .errors import FirmwareSimError
 QEMU = "qemu-system-arm"
 QEMU_HINT = "apt-get install qemu-system-arm"
 TICK_US = 10_000
-WINDOW = 8                  # samples sent ahead of the last state frame received (the board queues 32)
+WINDOW = 8                  # samples sent ahead of the last state frame received (the board queues 256)
 BOOT_TIMEOUT_S = 30.0       # from QEMU start to the first counters frame
 SILENCE_TIMEOUT_S = 5.0     # no byte from the board for this long while samples are outstanding: it stopped
 MAX_HIL_TICKS = 100_000     # 1000 s of replay at the board's 100 Hz tick

@@ -38,12 +38,16 @@ def test_demo_runs_through_the_board_in_qemu(tiny_fwimg, tmp_path):
     assert ticks[0]["seq"] < ticks[1]["seq"]
     assert all(t["sample_to_token_ms"] > 0 for t in ticks if t["valid"])
     dev = data["device"]
+    board = dev["board_counters"]
+    # no input lost on the way in (else no host can say which samples the board's states are of)
+    assert board["samples_dropped"] == 0 and board["rx_crc_errors"] == 0 and board["samples_missing"] == 0, board
+    assert board["state_frames_sent"] > 100
     # every state a policy step read is the numpy integer kernel's on the samples the board was fed, bit for bit
-    assert dev["policy_reads_checked"] >= 3 and dev["policy_reads_bit_exact"] == dev["policy_reads_checked"], dev
+    assert dev["policy_reads_checked"] >= 3, dev["policy_reads_checked"]
+    assert dev["policy_reads_bit_exact"] == dev["policy_reads_checked"], json.dumps(
+        {k: dev[k] for k in ("policy_reads_mismatched", "resets_before_sample", "samples_sent", "overruns")})
     assert dev["replugs"] == 1 and data["link_counters"]["generation_changes"] == 1
     assert data["link_counters"]["crc_errors"] == 0 and data["link_counters"]["seq_gaps"] == 0
-    board = dev["board_counters"]
-    assert board["samples_dropped"] == 0 and board["rx_crc_errors"] == 0 and board["state_frames_sent"] > 100
     assert data["fast_path"]["frames"] > 100
 
 

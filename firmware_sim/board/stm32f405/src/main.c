@@ -36,7 +36,9 @@ typedef struct {
     int32_t code[FW_N_IN];
 } sample_t;
 
-#define SAMPLE_QUEUE 32u /* power of two */
+/* power of two; 256 samples = 2.56 s of slack for a host that streams open-loop at 100 Hz (the closed-loop demo)
+ * while the emulated board runs late on a loaded machine: a full queue drops samples (counted). */
+#define SAMPLE_QUEUE 256u
 static sample_t queue[SAMPLE_QUEUE];
 static uint32_t q_head, q_tail;
 #endif
