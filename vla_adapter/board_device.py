@@ -139,6 +139,21 @@ class QemuBoardDevice:
             self._thread.join(2.0)
             self._thread = None
 
+    def drain(self, mailbox, timeout_s: float = 10.0) -> bool:
+        """Stop feeding, then wait until the board's state of the last sample fed reaches `mailbox` (at most
+        `timeout_s`): an emulated board runs late on a loaded machine, and the run's summary covers every sample.
+        True when it arrived."""
+        self.stop()
+        if not self._sent_k:
+            return True
+        last_us = max(self._sent_k)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if mailbox.read().device_time_us == last_us:
+                return True
+            time.sleep(0.02)
+        return False
+
     def request_replug(self, off_s: float = 0.2) -> None:
         """Pause the samples for `off_s` [s], then reset the board's encoder (new generation); the feeder does it."""
         self._replug_off_s = off_s

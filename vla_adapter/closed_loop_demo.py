@@ -221,6 +221,9 @@ def run_loop(cfg: DemoConfig, device, feature_dim: int, projector: TactileProjec
             return out
 
         ticks = run_consumer(step, cfg.consumer_period_s, cfg.n_policy_steps, on_tick)
+        drain = getattr(device, "drain", None)   # a device that queues samples finishes them before the summary
+        if drain is not None:
+            drain(mailbox)
     finally:
         if client is not None:
             client.close()
