@@ -28,7 +28,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from encoder_export.calibration import tactile_streams  # noqa: E402
-from encoder_export.parity import ort_session, zero_states  # noqa: E402
+from encoder_export.parity import ort_step_seconds  # noqa: E402
 from integer_step import IntegerStep, quantize_input, read_image  # noqa: E402
 from tacmamba import EncoderConfig  # noqa: E402
 
@@ -39,17 +39,7 @@ def _stats(ts):
 
 
 def bench_ort(path, enc, x, warmup):
-    sess = ort_session(path, threads=1)
-    names = [i.name for i in sess.get_inputs()]
-    st = zero_states(sess)
-    ts = []
-    for t in range(x.shape[0]):
-        feed = dict(zip(names, [x[t:t + 1]] + st))
-        t0 = time.perf_counter()
-        out = sess.run(None, feed)
-        ts.append(time.perf_counter() - t0)
-        st = out[1:]
-    return _stats(ts[warmup:])
+    return _stats(ort_step_seconds(path, x)[warmup:])
 
 
 @torch.no_grad()

@@ -64,19 +64,9 @@ def bench_c_tick(native, xq: np.ndarray, warmup: int) -> dict:
 
 
 def bench_ort(path: Path, x: np.ndarray, warmup: int) -> dict:
-    from encoder_export.parity import ort_session, zero_states
+    from encoder_export.parity import ort_step_seconds
 
-    sess = ort_session(path, threads=1)
-    names = [i.name for i in sess.get_inputs()]
-    st = zero_states(sess)
-    ts = []
-    for t in range(x.shape[0]):
-        feed = dict(zip(names, [x[t:t + 1]] + st))
-        t0 = time.perf_counter()
-        out = sess.run(None, feed)
-        ts.append(time.perf_counter() - t0)
-        st = out[1:]
-    return _stats(ts, warmup)
+    return _stats(ort_step_seconds(path, x), warmup)
 
 
 def bench_packed(enc, x: np.ndarray, warmup: int) -> dict:

@@ -67,6 +67,24 @@ def zero_states(sess: ort.InferenceSession) -> list[np.ndarray]:
             raise ExportError(f"state input {i.name!r}: unsupported type {i.type} or symbolic shape {i.shape}")
         out.append(np.zeros(i.shape, _ORT_DTYPES[i.type]))
     return out
+def ort_step_seconds(path, x: np.ndarray, threads: int = 1) -> list[float]:
+    """Wall-clock seconds of each ``sess.run`` of a streaming step graph over `x` (ticks, channels), states fed
+    back from the zero state: the per-tick latency the latency benchmarks report."""
+    import time
+
+    sess = ort_session(path, threads=threads)
+    names = [i.name for i in sess.get_inputs()]
+    st = zero_states(sess)
+    ts = []
+    for t in range(x.shape[0]):
+        feed = dict(zip(names, [x[t:t + 1]] + st))
+        t0 = time.perf_counter()
+        out = sess.run(None, feed)
+        ts.append(time.perf_counter() - t0)
+        st = out[1:]
+    return ts
+
+
 
 
 def ort_rollout(sess: ort.InferenceSession, encoder: TacMambaEncoder | None, x: np.ndarray, progress: bool = False,
