@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from tacmamba import ConfigError, EncoderConfig, TacMambaEncoder
 from tacmamba.checkpoint import MAGIC, CheckpointError, load_checkpoint, save_checkpoint
 from tacmamba.model_cost import step_cost
+from tests.byte_corruption import corrupt
 
 
 @pytest.mark.parametrize("field,value,needle", [
@@ -139,15 +140,7 @@ def test_structurally_wrong_checkpoints_are_named(tmp_path, tiny_encoder):
 @given(data=st.data())
 def test_fuzzed_checkpoint_bytes_give_checkpoint_errors_only(saved, tmp_path, data):
     blob = bytearray(saved.read_bytes())
-    kind = data.draw(st.sampled_from(["flip", "cut", "splice"]))
-    if kind == "flip":
-        for i in data.draw(st.lists(st.integers(0, len(blob) - 1), min_size=1, max_size=4)):
-            blob[i] ^= data.draw(st.integers(1, 255))
-    elif kind == "cut":
-        blob = blob[:data.draw(st.integers(0, len(blob) - 1))]
-    else:
-        i = data.draw(st.integers(0, len(blob)))
-        blob[i:i] = data.draw(st.binary(min_size=1, max_size=64))
+    blob = corrupt(data, blob)
     p = tmp_path / "fuzz.ckpt"
     p.write_bytes(bytes(blob))
     try:

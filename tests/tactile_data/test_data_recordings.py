@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from tactile_data import Recording, TactileDataError, load_recording, load_ticks, resample, save_recording
 from tactile_data.recording_validation import MAX_LABEL, MAX_TICKS
 from tactile_data.recordings import from_arrays
+from tests.byte_corruption import corrupt
 
 T = np.arange(200) / 100.0
 
@@ -149,15 +150,7 @@ def test_fuzzed_npz_bytes_give_tactile_data_errors_only(tmp_path, data, compress
     p = tmp_path / "fuzz.npz"
     (np.savez_compressed if compressed else np.savez)(p, t_s=T, force_N=np.sin(T), label_count=(T > 1).astype(int))
     blob = bytearray(p.read_bytes())
-    kind = data.draw(st.sampled_from(["flip", "cut", "splice"]))
-    if kind == "flip":
-        for i in data.draw(st.lists(st.integers(0, len(blob) - 1), min_size=1, max_size=4)):
-            blob[i] ^= data.draw(st.integers(1, 255))
-    elif kind == "cut":
-        blob = blob[:data.draw(st.integers(0, len(blob) - 1))]
-    else:
-        i = data.draw(st.integers(0, len(blob)))
-        blob[i:i] = data.draw(st.binary(min_size=1, max_size=64))
+    blob = corrupt(data, blob)
     p.write_bytes(bytes(blob))
     try:
         load_recording(p)
