@@ -105,8 +105,10 @@ def cmd_run(args) -> int:
 
     exact = fw.bit_exact
     if not args.quiet:
-        print(f"{profile.name}: {timing['ticks']} ticks, cycles/tick max {timing['cycles_per_tick']['max']} "
-              f"({timing['us_per_tick']['max']:.1f} us, {100 * timing['budget_utilization_max']:.2f} % of 10 ms), "
+        # without the emulator the cycles come from the fitted model: the figures are estimates, and say so
+        est = "" if timing["instruction_source"] == "emulator" else "estimate: "
+        print(f"{profile.name}: {timing['ticks']} ticks, {est}cycles/tick max {timing['cycles_per_tick']['max']} "
+              f"({est}{timing['us_per_tick']['max']:.1f} us, {100 * timing['budget_utilization_max']:.2f} % of 10 ms), "
               f"overruns {timing['overruns']}, link {timing['link_bytes_per_s']:.0f} B/s, "
               f"source {timing['instruction_source']}"
               + (f", bit-exact vs numpy: {exact}" if exact is not None else ""))
@@ -165,7 +167,8 @@ def cmd_budget(args) -> int:
     image = _read_image(args.image) if args.image else None
     use_emu = have_arm_gcc() and not args.no_emulator
     if not use_emu and not args.no_emulator:
-        print("note: arm-none-eabi-gcc not found; budget from the MAC cycle model", file=sys.stderr)
+        print("note: arm-none-eabi-gcc not found; budget rows are estimates from the cycle model fitted on "
+              "emulator runs", file=sys.stderr)
 
     bar = progress(total=n_configs + (1 if image is not None else 0), desc="budget sweep", quiet=args.quiet)
 
@@ -381,7 +384,8 @@ def _add_run(sub) -> None:
     r.add_argument("--stream", default="states", choices=STREAMS,
                    help="what the UART carries: state frames, raw-sample frames of the ADC counts, or both")
     _add_adc(r)
-    r.add_argument("--no-emulator", action="store_true", help="numpy kernel + MAC cycle model only")
+    r.add_argument("--no-emulator", action="store_true",
+                   help="no emulator: the kernel runs on the host, timing is the fitted cycle estimate")
     r.add_argument("--no-check", action="store_true", help="skip the per-tick comparison with the numpy kernel")
     r.add_argument("--pty", help="also stream the frames through a tacwire pty at this link path")
     r.add_argument("--pty-fast", action="store_true", help="do not pace the pty stream at 100 Hz")
@@ -405,7 +409,7 @@ def _add_budget(sub) -> None:
     b.add_argument("--report", metavar="FILE", help=argparse.SUPPRESS)  # older spelling: the markdown file itself
     b.add_argument("--must-fit", default=DEFAULT_PROFILE, metavar="PROFILES",
                    help=f"comma-separated profiles the --image must fit (exit 1 if not); default {DEFAULT_PROFILE}")
-    b.add_argument("--no-emulator", action="store_true", help="MAC cycle model only")
+    b.add_argument("--no-emulator", action="store_true", help="fitted cycle estimate only (labelled estimate)")
     add_quiet(b)
     b.set_defaults(func=cmd_budget)
 

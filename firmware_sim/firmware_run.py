@@ -46,8 +46,8 @@ def choose_emulator(requested: bool) -> bool:
     from .cross_build import APT_HINT, have_arm_gcc
 
     if requested and not have_arm_gcc():
-        print(f"note: arm-none-eabi-gcc not found ({APT_HINT}); falling back to the MAC cycle model",
-              file=sys.stderr)
+        print(f"note: arm-none-eabi-gcc not found ({APT_HINT}); timing is an estimate from the cycle model "
+              "fitted on emulator runs", file=sys.stderr)
         return False
     return requested
 

@@ -26,7 +26,7 @@ def timing_dict(res: LoopResult, ram_state_bytes: int, flash_weight_bytes: int,
     duration_s = res.ticks * res.period_cycles / clock
     out = {
         "profile": {"name": p.name, "clock_hz": int(p.clock_hz),
-                    "cpi": mean_cpi if mean_cpi is not None else float("nan"), "source": p.source},
+                    "cpi": mean_cpi, "source": p.source},
         "ticks": res.ticks,
         "tick_period_us": int(round(res.period_cycles / clock * 1e6)),
         "cycles_per_tick": {"max": int(ran.max()), "p99": int(np.percentile(ran, 99, method="higher")),
