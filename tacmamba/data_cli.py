@@ -4,7 +4,9 @@
 summary, or validates every recording of a folder (a dataset, :mod:`tactile_data.recording_folder`) and prints one
 table, exiting 3 and naming each bad file when any is refused; ``summary DIR --plot FILE.png`` adds a figure of the
 force traces with their detected phase boundaries; ``generate`` writes a synthetic episode as a
-recording (NPZ with ``label_*`` arrays, or CSV).
+recording (NPZ with ``label_*`` arrays, or CSV), or with ``--episodes N`` a recording folder of N episodes
+(``episode_<6 digits>.npz|csv``, the first ``--labelled M`` of them with their ``label_*`` arrays, the rest force
+only), written whole with a manifest.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tacbase.atomic_output import refuse_output_onto_inputs
+from tacbase.atomic_output import refuse_output_onto_inputs, staged_output_dir
 from tacbase.cli_runner import add_quiet, bounded_int, one_line
 from tacbase.markdown_table import markdown_table
 from tactile_data.errors import TactileDataError
@@ -22,6 +24,10 @@ from tactile_data.recordings import from_arrays, load_recording, save_recording
 from tactile_data.task_generators import MAX_EPISODE_TICKS, TASKS, GeneratorConfig, generate_episode
 
 from .eval_cli import add_recording_policies
+
+GENERATE_COMMAND = "tacmamba data generate"
+MAX_GENERATED_EPISODES = 10_000
+MAX_GENERATED_TICKS = 100_000_000   # one generated folder: 278 h of the 100 Hz stream (~1.2 GB as NPZ)
 
 
 def add_parser(subparsers) -> None:
@@ -39,12 +45,19 @@ def add_parser(subparsers) -> None:
     add_recording_policies(m)
     add_quiet(m)
     m.set_defaults(func=cmd_summary)
-    g = sub.add_parser("generate", help="write a synthetic episode as a recording")
+    g = sub.add_parser("generate", help="write a synthetic episode as a recording, or a folder of them (--episodes)")
     g.add_argument("--task", choices=TASKS, default="button")
     g.add_argument("--ticks", type=bounded_int(500, MAX_EPISODE_TICKS, "--ticks"), default=5000,
                    help="episode length in 100 Hz ticks")
     g.add_argument("--seed", type=bounded_int(0, 2**32 - 1, "--seed"), default=0)
-    g.add_argument("--out", required=True, help=".npz or .csv")
+    g.add_argument("--out", required=True, help=".npz or .csv; with --episodes a directory")
+    g.add_argument("--episodes", type=bounded_int(1, MAX_GENERATED_EPISODES, "--episodes"), default=None,
+                   help="write a recording folder of this many episodes into --out")
+    g.add_argument("--labelled", type=bounded_int(0, MAX_GENERATED_EPISODES, "--labelled"), default=None,
+                   help="with --episodes: how many of them carry their labels (default: all); the rest are "
+                        "written without label_* columns, as unlabelled recordings")
+    g.add_argument("--format", choices=("npz", "csv"), default="npz", help="with --episodes: the files' format")
+    g.add_argument("--overwrite", action="store_true", help="with --episodes: replace an earlier generated folder")
     add_quiet(g)
     g.set_defaults(func=cmd_generate)
 
@@ -93,9 +106,40 @@ def check_folder(args, folder) -> list:
 
 
 def cmd_generate(args) -> int:
+    if args.episodes is not None:
+        return generate_folder(args)
+    if args.labelled is not None:
+        raise TactileDataError("--labelled says how many of --episodes N carry labels: it needs --episodes")
     refuse_output_onto_inputs([args.out], [])
     ep = generate_episode(GeneratorConfig(task=args.task, length_ticks=args.ticks), np.random.default_rng(args.seed))
     save_recording(args.out, from_arrays(ep.force_N, ep.labels))
     n_ev = int(ep.labels["label_count"][-1])
     print(f"wrote {args.out}: task={args.task} ticks={args.ticks} events={n_ev}")
+    return 0
+
+
+def generate_folder(args) -> int:
+    """--episodes N: episode k (generator seed [seed, k]) as ``episode_<k:06d>.<format>``; the first --labelled of
+    them keep their labels. The folder is staged and moved into place whole (an earlier one needs --overwrite)."""
+    n_lab = args.episodes if args.labelled is None else args.labelled
+    if n_lab > args.episodes:
+        raise TactileDataError(f"--labelled {n_lab}: more than the --episodes {args.episodes} generated")
+    gcfg = GeneratorConfig(task=args.task, length_ticks=args.ticks)
+    total = args.episodes * args.ticks
+    if total > MAX_GENERATED_TICKS:
+        raise TactileDataError(f"--episodes {args.episodes} x --ticks {args.ticks} = {total} ticks: more than the "
+                               f"limit of {MAX_GENERATED_TICKS} ticks for one generated folder")
+    from tacbase.progress import progress
+
+    events = 0
+    with staged_output_dir(args.out, GENERATE_COMMAND, overwrite=args.overwrite,
+                           manifest_extra={"task": args.task, "ticks": args.ticks, "seed": args.seed,
+                                           "episodes": args.episodes, "labelled": n_lab}) as stage:
+        for k in progress(range(args.episodes), desc="episodes", quiet=args.quiet):
+            ep = generate_episode(gcfg, np.random.default_rng([args.seed, k]))
+            labels = ep.labels if k < n_lab else {}
+            events += int(ep.labels["label_count"][-1])
+            save_recording(stage / f"episode_{k:06d}.{args.format}", from_arrays(ep.force_N, labels))
+    print(f"wrote {args.out}: {args.episodes} episodes of {args.ticks} ticks ({n_lab} labelled, "
+          f"{args.episodes - n_lab} unlabelled), task={args.task} seed={args.seed}, {events} events in all")
     return 0

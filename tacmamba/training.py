@@ -51,12 +51,16 @@ class _Run:
     stage2_done: int = 0
 
 
-def _build_run(cfg: TrainConfig, resume: dict | None) -> _Run:
-    """Models and optimisers for `cfg`, fresh (seeded by cfg.seed) or restored from a ``resume`` dict."""
+def _build_run(cfg: TrainConfig, resume: dict | None, init: dict | None = None) -> _Run:
+    """Models and optimisers for `cfg`, fresh (seeded by cfg.seed, weights from ``init`` where given) or restored
+    from a ``resume`` dict."""
     torch.manual_seed(cfg.seed)
     model = build_model(cfg)
     disc = TemporalDiscriminator(model.feature_dim)
     head = Readout(model.feature_dim, cfg.n_count)
+    for name, module in (("model", model), ("discriminator", disc), ("readout", head)):
+        if init and name in init:
+            module.load_state_dict(init[name])
     opt1 = torch.optim.Adam([*model.parameters(), *disc.parameters()], lr=cfg.lr)
     enc_params = list(model.parameters()) if cfg.finetune_encoder else []
     opt2 = torch.optim.Adam([*enc_params, *head.parameters()], lr=cfg.lr)
@@ -83,19 +87,25 @@ def _checkpointer(run: _Run, path: str | Path | None):
 
 
 def train(cfg: TrainConfig, progress: bool = True, checkpoint_path: str | Path | None = None,
-          resume: dict | None = None, pools: tuple[Pool, Pool] | None = None) -> TrainResult:
+          resume: dict | None = None, pools: tuple[Pool, Pool] | None = None, stage1_pool: Pool | None = None,
+          init: dict | None = None, log_extra: dict | None = None) -> TrainResult:
     """Stage 1 then readout training of the model `cfg` names, on `pools` (default: :func:`make_pools`).
 
     ``resume`` is a dict from :func:`~tacmamba.training_checkpoint.resume_state` (continue from its steps);
     ``checkpoint_path`` (TacMamba only) gets the whole training state every ``cfg.ckpt_every`` steps and at
-    the end. `progress` draws bars (only when stderr is a terminal).
+    the end. `progress` draws bars (only when stderr is a terminal). ``stage1_pool`` gives Stage 1 its own windows
+    (default: the short readout pool; recordings train Stage 1 on unlabelled windows too); ``init`` holds state
+    dicts (``model`` and optionally ``discriminator`` / ``readout``) a fresh run starts from (fine-tuning);
+    ``log_extra`` is merged into a fresh run's log (kept in its checkpoints).
     """
     quiet = not progress
-    run = _build_run(cfg, resume)
+    run = _build_run(cfg, resume, init)
+    if resume is None and log_extra:
+        run.log.update(log_extra)
     save = _checkpointer(run, checkpoint_path)
     short_pool, long_pool = pools if pools is not None else make_pools(cfg, quiet=quiet)
-    run_stage1(cfg, run.model, run.disc, run.opt1, short_pool, run.log, start=run.stage1_done, quiet=quiet,
-               on_checkpoint=lambda s1: save(s1, 0))
+    run_stage1(cfg, run.model, run.disc, run.opt1, stage1_pool if stage1_pool is not None else short_pool, run.log,
+               start=run.stage1_done, quiet=quiet, on_checkpoint=lambda s1: save(s1, 0))
     run_readout(cfg, run.model, run.head, run.opt2, short_pool, long_pool, run.log, start=run.stage2_done,
                 quiet=quiet, on_checkpoint=lambda s2: save(cfg.stage1_steps, s2))
     run.log["window_ticks"] = cfg.window_ticks
