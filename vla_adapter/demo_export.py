@@ -4,10 +4,14 @@ One LeRobot frame per policy step (fps = sensor rate / ticks_per_step = 10 Hz):
 ``observation.images.camera`` (a 32 x 32 RGB frame drawn from the camera feature, a LeRobot image feature),
 ``observation.visual`` (the camera feature vector), ``observation.state`` (proprioception),
 ``observation.tactile_state`` (frozen encoder feature h_t at the decision tick),
-``observation.tactile_valid`` (False before the first force tick), ``observation.phase_segment``
+``observation.tactile_valid`` (float32 1.0 / 0.0; 0.0 before the first force tick), ``observation.phase_segment``
 (Stage-1 segmentation index, what Phase-Uniform Sampling draws from) and ``action``: by default a float32
 one-hot vector over the task's actions (named), what pi0-family policies regress; ``action_format="id"`` keeps
 the int64 action id.
+
+tactile_valid is float32, not bool: LeRobot's training takes every ``observation.*`` feature as a policy input and
+its normaliser (MEAN_STD for pi0, QUANTILES for pi0.5) casts the stats to the frame's dtype and subtracts, which
+fails on bool tensors.
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ def demo_episodes(task_name: str, features: DemoFeatures, action_names: tuple[st
             "observation.visual": d.vis[sl],
             "observation.state": d.prop[sl],
             "observation.tactile_state": features.h[sl],
-            "observation.tactile_valid": features.h_valid[sl],
+            "observation.tactile_valid": features.h_valid[sl].astype(np.float32),
             "observation.phase_segment": d.segments[i].astype(np.int64),
             "action": action_frames(d.action[sl], action_names, action_format),
         }, names=names))

@@ -7,8 +7,9 @@ Layout written (``codebase_version`` "v2.1")::
     <root>/meta/tasks.jsonl                                  {"task_index", "task"} per line
     <root>/meta/episodes.jsonl                               {"episode_index", "tasks", "length"} per line
     <root>/meta/episodes_stats.jsonl                         {"episode_index", "stats": {feature: {min, max,
-                                                             mean, std, count}}} per line (LeRobot v2.1
-                                                             aggregates the dataset stats from these)
+                                                             mean, std, count, q01, q10, q50, q90, q99}}} per
+                                                             line (LeRobot v2.1 aggregates the dataset stats
+                                                             from these)
     <root>/data/chunk-{c:03d}/episode_{e:06d}.parquet        one episode's frames; chunk c = e // chunks_size
 
 Frame columns, dtypes and the staged, manifest-guarded write are the v3.0 export's.
@@ -45,7 +46,9 @@ from vla_adapter.lerobot_export import (
 
 CODEBASE_VERSION_V21 = "v2.1"
 DATA_PATH_V21 = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
-V21_STATS = ("min", "max", "mean", "std", "count")  # the keys LeRobot v2.1 aggregates
+# Per-episode stats carry the quantiles too: LeRobot v2.1's reader aggregates min/max/mean/std/count and lets the
+# quantiles pass its shape checks unused, while LeRobot >= 0.4's v2.1 -> v3.0 converter averages them weighted by
+# count, so a converted dataset has the q01/q99 its QUANTILES normaliser (pi0.5) needs.
 
 
 def _jsonl(rows: list[dict]) -> str:
@@ -72,8 +75,7 @@ def export_lerobot_v21(root: str | os.PathLike, episodes: list[Episode], config:
             columns = {**{k: ep.frames[k] for k in feats}, **defaults}
             specs = {**feats, **DEFAULT_FEATURES}
             stat_rows.append({"episode_index": ep_i, "stats": {
-                k: {s: v for s, v in column_stats(a, specs[k]).items() if s in V21_STATS}
-                for k, a in columns.items()}})
+                k: column_stats(a, specs[k]) for k, a in columns.items()}})
             first += n
         meta = stage / "meta"
         meta.mkdir(parents=True, exist_ok=True)

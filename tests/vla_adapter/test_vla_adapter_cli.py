@@ -29,6 +29,9 @@ def test_lerobot_export_writes_a_dataset_and_replaces_only_its_own(tmp_path, cap
     assert back.info["fps"] == 10 and back.info["total_episodes"] == 2
     assert back.info["features"]["observation.tactile_state"]["shape"] == [16]
     assert not back.frames["observation.tactile_valid"][0]  # no force seen before the first decision
+    # float, not bool: LeRobot's normaliser (pi0 / pi0.5) subtracts its stats from every observation.* input
+    assert back.info["features"]["observation.tactile_valid"]["dtype"] == "float32"
+    assert set(np.unique(back.frames["observation.tactile_valid"])) == {0.0, 1.0}
     action = back.info["features"]["action"]
     assert action["dtype"] == "float32" and action["shape"] == [6] and action["names"][3] == "press"
     assert np.all(back.frames["action"].sum(1) == 1)  # one-hot over the six button actions

@@ -167,6 +167,15 @@ def test_camera_images_round_trip_with_channel_stats(tmp_path, layout):
                                                                "names": ["height", "width", "channels"]}
     cat = np.concatenate([e.frames["observation.images.cam"] for e in eps])
     np.testing.assert_array_equal(back.frames["observation.images.cam"], cat)  # PNG: lossless
+    if layout == "v2.1":  # per-episode stats with the quantiles (what LeRobot's v2.1 -> v3.0 converter averages)
+        from vla_adapter.lerobot_export import STAT_NAMES
+
+        rows = [json.loads(line) for line in (tmp_path / "ds/meta/episodes_stats.jsonl").read_text().splitlines()]
+        assert [r["episode_index"] for r in rows] == [0, 1]
+        assert all(set(s) == set(STAT_NAMES) for r in rows for s in r["stats"].values())
+        assert np.array(rows[0]["stats"]["observation.images.cam"]["q01"]).shape == (3, 1, 1)
+        np.testing.assert_allclose(rows[1]["stats"]["action"]["q99"],
+                                   np.quantile(eps[1].frames["action"], 0.99, axis=0), rtol=1e-9)
     if layout == "v3.0":
         stats = json.loads((tmp_path / "ds/meta/stats.json").read_text())["observation.images.cam"]
         assert np.array(stats["mean"]).shape == (3, 1, 1) and np.array(stats["q99"]).shape == (3, 1, 1)
