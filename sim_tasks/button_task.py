@@ -2,8 +2,15 @@
 
 Three identical buttons sit in slots 0, 1, 2; the camera sees which colour label is on which slot
 (the layout), so the target slot of press k is ``layout[k]`` for the order blue -> pink -> purple.
-The policy acts every ``ticks_per_step`` force ticks (100 ms at 100 Hz) with one of
-``ACTIONS``. What makes vision alone fail is built in as in the paper:
+
+Decisions and chunks. The policy decides once per ``ticks_per_step`` force ticks (100 = the paper's 1 Hz
+System 2, 10 = a 10 Hz policy) and each decision is an action chunk: the chosen primitive of ``ACTIONS``
+runs for the whole decision without new policy input. A ``press`` chunk is a constant-speed descent of
+``press_mm_per_step`` over the decision's ticks: the click happens somewhere inside it, and the *next*
+decision must stop the descent (``retract``). Descending again after the click is an overshoot; so is a
+bottom-out of the pad. A goto chunk moves at ``move_slots_per_tick`` and halts over its slot.
+
+What makes vision alone fail is built in as in the paper:
 
 * Visual occlusion: while the fingertip is down on a button the camera sees an "occluded" flag,
   not the button or the depth.
@@ -12,11 +19,22 @@ The policy acts every ``ticks_per_step`` force ticks (100 ms at 100 Hz) with one
   hover gap above the button and the switch type are random), so the commanded depth does not
   reveal it either.
 * Perceptual aliasing: buttons look the same before and after being pressed, so "hovering above
-  blue, not yet pressed" and "hovering above blue, just pressed" give identical images.
+  blue, not yet pressed" and "hovering above blue, just pressed" give near-identical images.
+
+No aliasing a policy cannot solve: the camera feature carries an "arm over a button" flag, what a camera
+looking at the fingertip and the panel shows (the fingertip's shadow centred on a button). Without it a
+policy sees x only through camera noise while a goto halts exactly on the slot, and "arrived" vs "a few
+hundredths of a slot short" are indistinguishable yet decide whether a press lands between buttons. The
+alternative (the arm on a grid) would hide the same problem instead of modelling what a camera sees.
+
+A weak vision cue (``led_cue``): each button's indicator glows faintly once it has clicked, seen through
+camera noise of std ``led_noise`` per decision, so a vision-only policy is not at 0 % by construction but
+cannot read the count reliably from one frame; the count stays in the tactile history.
 
 Atomic success (the paper's strict criterion): a press attempt (a descent that touched a button)
 counts if it clicked the correct next button and the very next action was ``retract`` (no further
 descent after the click = no overshoot). ``atomic_success = clean attempts / max(3, attempts)``.
+Phantom presses (a click on a wrong or already pressed button) fail the episode.
 Global success: the three correct clicks in order, no wrong click, no drag, then ``done``.
 """
 
@@ -27,31 +45,37 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_tasks.errors import SimTaskError
-from tactile_data.click_model import switch_force
+from tactile_data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING, switch_force
 from tactile_data.sensor_model import SensorConfig, apply_sensor
 from tactile_data.switch_curves import SwitchCurve, click_curves
 
 ACTIONS = ("goto_slot0", "goto_slot1", "goto_slot2", "press", "retract", "done")
 GOTO0, GOTO1, GOTO2, PRESS, RETRACT, DONE = range(6)
-VISUAL_DIM = 12   # layout one-hot (3 colours x 3 slots), arm x, occluded flag, hover flag
+# layout one-hot (3 colours x 3 slots), arm x, occluded flag, hover flag, over-a-button flag, 3 indicator glows
+VISUAL_DIM = 16
 PROPRIO_DIM = 1   # commanded depth below the hover plane
+STATE_DIM = 5     # true state: correct clicks so far one-hot (0..3), "this descent has clicked"
+N_SUBTASKS = 10   # ground-truth sub-tasks: approach / press / retract of button k (3k, 3k+1, 3k+2), done (9)
 
 
 @dataclass(frozen=True)
 class ButtonTaskConfig:
-    """Kinematics and timing. ticks_per_step: force ticks per policy step (10 = 10 Hz policy at a
-    100 Hz sensor). max_steps: time limit [steps]. move_slots_per_step: arm speed [slots/step].
-    press_mm_per_step: descent per press step [mm]. retract_mm_per_tick: lift speed [mm/tick].
+    """Kinematics and timing. ticks_per_step: force ticks per policy decision (100 = 1 Hz, 10 = 10 Hz at a
+    100 Hz sensor). max_steps: time limit [decisions]. move_slots_per_tick: arm speed [slots/tick].
+    press_mm_per_step: descent of one press chunk [mm]. retract_mm_per_tick: lift speed [mm/tick].
     hover_gap_mm: range of the random gap between hover plane and button top [mm].
-    visual_noise: std of the camera-feature noise."""
+    visual_noise: std of the camera-feature noise. led_cue: glow of a clicked button's indicator (0 = none);
+    led_noise: std of the camera noise on the indicators."""
 
     ticks_per_step: int = 10
     max_steps: int = 70
-    move_slots_per_step: float = 0.34
+    move_slots_per_tick: float = 0.034
     press_mm_per_step: float = 1.0
     retract_mm_per_tick: float = 0.3
     hover_gap_mm: tuple[float, float] = (0.3, 1.6)
     visual_noise: float = 0.03
+    led_cue: float = 0.3
+    led_noise: float = 0.3
 
     def __post_init__(self) -> None:
         if not 2 <= self.ticks_per_step <= 100:
@@ -61,17 +85,28 @@ class ButtonTaskConfig:
         lo, hi = self.hover_gap_mm
         if not 0 <= lo <= hi <= 5:
             raise SimTaskError(f"hover_gap_mm must satisfy 0 <= lo <= hi <= 5 mm, got {self.hover_gap_mm}")
+        if not 0 < self.press_mm_per_step <= 1.5:
+            # one chunk must not descend from before the click past the pad's bottom-out (>= 1.77 mm after
+            # the click for every measured switch curve)
+            raise SimTaskError(f"press_mm_per_step must be in (0, 1.5] mm, got {self.press_mm_per_step}")
+        if not (0 <= self.led_cue <= 1 and 0 <= self.led_noise <= 2 and 0 <= self.visual_noise <= 1):
+            raise SimTaskError(f"led_cue in [0, 1], led_noise in [0, 2], visual_noise in [0, 1] expected, got "
+                               f"{self.led_cue}, {self.led_noise}, {self.visual_noise}")
 
 
 class ButtonTask:
     """B episodes in lock-step. ``reset(init_seeds, trial_seeds)`` then ``step(actions)`` until
-    ``done.all()``. Per step: measured force (B, ticks_per_step) [N], visual (B, 12), proprio (B, 1)."""
+    ``done.all()``. Per decision: measured force (B, ticks_per_step) [N], visual (B, 16), proprio (B, 1).
+    After each step, ``tick_count`` / ``tick_phase`` (B, ticks_per_step) int64 hold the ground-truth click
+    count and contact phase (``tactile_data.click_model`` ids) of each tick (the encoder's training labels)."""
 
     name = "button"
     actions = ACTIONS
     n_actions = len(ACTIONS)
     visual_dim = VISUAL_DIM
     proprio_dim = PROPRIO_DIM
+    state_dim = STATE_DIM
+    n_subtasks = N_SUBTASKS
 
     def __init__(self, config: ButtonTaskConfig | None = None, curves: list[SwitchCurve] | None = None) -> None:
         self.cfg = config or ButtonTaskConfig()
@@ -80,7 +115,7 @@ class ButtonTask:
     # -- episode set-up -------------------------------------------------------------------------
     def reset(self, init_seeds: np.ndarray, trial_seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """init_seeds fix the initial position (layout, arm start); trial_seeds the rest (switch
-        type, hover gap, sensor noise), as in the paper's 10 positions x 5 trials protocol."""
+        type, hover gap, sensor noise), as in the paper's initial positions x trials protocol."""
         cfg = self.cfg
         B = len(init_seeds)
         self.B = B
@@ -109,18 +144,24 @@ class ButtonTask:
         self.vis_rng = np.random.default_rng(int(trial_seeds[0]) + 12345)
         self.z = np.zeros(B)                    # commanded depth below hover plane [mm]
         self.count = np.zeros(B, np.int64)      # correct clicks so far
+        self.clicks = np.zeros(B, np.int64)     # every click so far (what the force shows)
+        self.lit = np.zeros((B, 3), bool)       # slots whose button has clicked
         self.clicked = np.zeros(B, bool)        # this press attempt has clicked
-        self.click_step = np.full(B, -10)       # step index of that click
+        self.click_step = np.full(B, -10)       # decision index of that click
         self.overshoot = np.zeros(B, bool)
         self.touched = np.zeros(B, bool)        # this attempt has made contact
         self.attempts = np.zeros(B, np.int64)
         self.clean = np.zeros(B, np.int64)
+        self.n_overshoot = np.zeros(B, np.int64)
         self.failed = np.zeros(B, bool)
         self.dragged = np.zeros(B, bool)
+        self.phantom = np.zeros(B, bool)
         self.said_done = np.zeros(B, bool)
         self.success = np.zeros(B, bool)
         self.done = np.zeros(B, bool)
         self.t = 0
+        self.tick_count = np.zeros((B, cfg.ticks_per_step), np.int64)
+        self.tick_phase = np.zeros((B, cfg.ticks_per_step), np.int64)
         return self.observe()
 
     # -- observations ---------------------------------------------------------------------------
@@ -129,8 +170,8 @@ class ButtonTask:
         return np.abs(self.x - np.round(self.x)) < 1e-6
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """Camera feature (B, 12) float32 with noise, proprio (B, 1) float32 (commanded depth / 4 mm)."""
-        B = self.B
+        """Camera feature (B, 16) float32 with noise, proprio (B, 1) float32 (commanded depth / 4 mm)."""
+        B, cfg = self.B, self.cfg
         vis = np.zeros((B, VISUAL_DIM), np.float32)
         onehot = np.zeros((B, 3, 3), np.float32)
         onehot[np.arange(B)[:, None], np.arange(3)[None, :], self.layout] = 1.0
@@ -138,9 +179,29 @@ class ButtonTask:
         vis[:, 9] = self.x / 2.0
         vis[:, 10] = (self.z > 0) & self.over_slot()
         vis[:, 11] = self.z == 0
-        vis += self.cfg.visual_noise * self.vis_rng.standard_normal(vis.shape).astype(np.float32)
+        vis[:, 12] = self.over_slot()
+        vis[:, :13] += cfg.visual_noise * self.vis_rng.standard_normal((B, 13)).astype(np.float32)
+        vis[:, 13:] = cfg.led_cue * self.lit + cfg.led_noise * self.vis_rng.standard_normal((B, 3))
         prop = (self.z / 4.0).astype(np.float32)[:, None]
         return vis, prop
+
+    def true_state(self) -> np.ndarray:
+        """(B, 5) float32 ground truth the tactile history stands for: correct clicks one-hot, clicked flag."""
+        s = np.zeros((self.B, STATE_DIM), np.float32)
+        s[np.arange(self.B), np.minimum(self.count, 3)] = 1.0
+        s[:, 4] = self.clicked
+        return s
+
+    def subtask(self) -> np.ndarray:
+        """(B,) int64 ground-truth sub-task of the coming decision for button k = correct clicks so far: approach
+        (3k, the arm not yet over button k), press (3k+1, over it, descending until the click), retract (3k+2 of
+        the button just clicked), done (9)."""
+        k = np.minimum(self.count, 3)
+        target = self.layout[np.arange(self.B), np.minimum(k, 2)]
+        over_target = self.over_slot() & (np.round(self.x) == target)
+        out = np.where(over_target, 3 * k + 1, 3 * k)
+        out = np.where(k >= 3, 9, out)
+        return np.where(self.clicked & (self.z > 0), 3 * (k - 1) + 2, out).astype(np.int64)
 
     # -- dynamics -------------------------------------------------------------------------------
     def _force(self, b: int, d_mm: np.ndarray, release: bool) -> np.ndarray:
@@ -153,17 +214,50 @@ class ButtonTask:
             immediate = step_is_retract and self.click_step[b] == self.t - 1
             if self.clicked[b] and not self.overshoot[b] and immediate:
                 self.clean[b] += 1
+            self.n_overshoot[b] += int(self.overshoot[b])
         self.touched[b] = self.clicked[b] = self.overshoot[b] = False
         self.click_step[b] = -10
 
+    def _press(self, b: int, k: np.ndarray, n: int) -> np.ndarray:
+        cfg = self.cfg
+        if self.clicked[b]:
+            self.overshoot[b] = True  # descending again after the click
+        z0, z1 = self.z[b], self.z[b] + cfg.press_mm_per_step
+        self.z[b] = z1
+        if not self.over_slot()[b]:
+            return np.zeros(n)  # pressing on the panel between buttons: nothing
+        d = z0 + (z1 - z0) * k / n - self.gap[b]
+        force = self._force(b, d, release=False)
+        if d[-1] > 0:
+            self.touched[b] = True
+        c = self.curves[self.curve_idx[b]]
+        if d[-1] > c.travel_mm + 0.8:
+            self.overshoot[b] = True  # hard bottom-out into the pad
+        self.tick_phase[b] = np.where(d > 0, PHASE_LOADING, PHASE_FREE)
+        if not self.clicked[b] and d[-1] >= c.bump_valley_disp_mm:
+            self.clicked[b] = True
+            self.click_step[b] = self.t
+            self.clicks[b] += 1
+            self.tick_count[b, int(np.argmax(d >= c.bump_valley_disp_mm)):] += 1
+            slot = int(round(self.x[b]))
+            self.lit[b, slot] = True
+            if self.count[b] < 3 and slot == self.layout[b, self.count[b]]:
+                self.count[b] += 1
+            else:  # phantom press: wrong button, or a button already pressed
+                self.failed[b] = self.phantom[b] = True
+        return force
+
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Apply one action per episode; returns (measured force (B, n) [N], visual, proprio)."""
+        """Apply one action chunk per episode; returns (measured force (B, n) [N], visual, proprio)."""
         cfg = self.cfg
         n = cfg.ticks_per_step
         force = np.zeros((self.B, n))
         k = np.arange(1, n + 1)
+        self.tick_count = np.repeat(self.clicks[:, None], n, 1)
+        self.tick_phase = np.where(self.z > 0, PHASE_HOLD, PHASE_FREE)[:, None].repeat(n, 1)
         for b in range(self.B):
             if self.done[b]:
+                self.tick_phase[b] = PHASE_FREE
                 continue
             a = int(actions[b])
             if a in (GOTO0, GOTO1, GOTO2):
@@ -171,35 +265,18 @@ class ButtonTask:
                     self._end_attempt(b, False)
                     self.failed[b] = self.done[b] = self.dragged[b] = True
                     continue
-                dx = np.clip(a - self.x[b], -cfg.move_slots_per_step, cfg.move_slots_per_step)
-                self.x[b] = float(a) if abs(a - self.x[b]) <= cfg.move_slots_per_step else self.x[b] + dx
+                reach = cfg.move_slots_per_tick * n
+                dx = np.clip(a - self.x[b], -reach, reach)
+                self.x[b] = float(a) if abs(a - self.x[b]) <= reach else self.x[b] + dx
             elif a == PRESS:
-                if self.clicked[b]:
-                    self.overshoot[b] = True  # descending again after the click
-                if not self.over_slot()[b]:
-                    self.z[b] += cfg.press_mm_per_step  # pressing on the panel between buttons: nothing
-                    continue
-                z0, z1 = self.z[b], self.z[b] + cfg.press_mm_per_step
-                d = z0 + (z1 - z0) * k / n - self.gap[b]
-                force[b] = self._force(b, d, release=False)
-                self.z[b] = z1
-                if d[-1] > 0:
-                    self.touched[b] = True
-                c = self.curves[self.curve_idx[b]]
-                if d[-1] > c.travel_mm + 0.8:
-                    self.overshoot[b] = True  # hard bottom-out into the pad
-                if not self.clicked[b] and d[-1] >= c.bump_valley_disp_mm:
-                    self.clicked[b] = True
-                    self.click_step[b] = self.t
-                    slot = int(round(self.x[b]))
-                    if self.count[b] < 3 and slot == self.layout[b, self.count[b]]:
-                        self.count[b] += 1
-                    else:  # phantom press: wrong button, or a button already pressed
-                        self.failed[b] = True
+                force[b] = self._press(b, k, n)
             elif a == RETRACT:
                 if self.z[b] > 0 and self.over_slot()[b]:
                     d = np.maximum(self.z[b] - cfg.retract_mm_per_tick * k, 0.0) - self.gap[b]
                     force[b] = self._force(b, d, release=True)
+                    self.tick_phase[b] = np.where(d > 0, PHASE_UNLOADING, PHASE_FREE)
+                else:
+                    self.tick_phase[b] = PHASE_FREE
                 self._end_attempt(b, True)
                 self.z[b] = 0.0
             elif a == DONE:
@@ -232,13 +309,13 @@ class ButtonTask:
 
     def outcomes(self) -> dict[str, float]:
         """Fractions of episodes by how they ended (diagnostics next to the two metrics)."""
-        phantom = self.failed & ~self.dragged
         return {
             "success": float(np.mean(self.success & ~self.failed)),
-            "phantom_press": float(np.mean(phantom)),
+            "phantom_press": float(np.mean(self.phantom)),
             "drag": float(np.mean(self.dragged)),
             "done_too_early": float(np.mean(self.said_done & ~self.failed & (self.count < 3))),
             "timeout": float(np.mean(~self.said_done & ~self.failed)),
+            "episodes_with_overshoot": float(np.mean(self.n_overshoot > 0)),
             "episodes_with_overshoot_or_missed_halt": float(np.mean(self.clean < np.minimum(self.attempts, 3))),
         }
 

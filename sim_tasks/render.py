@@ -3,7 +3,8 @@ a vision-only policy sees: the layout, the arm, the occlusion; never the click c
 
 Frames are (N, 32, 32, 3) uint8. Button: the three buttons in their colours on the panel, the arm above its
 slot, lowered while pressing (then it covers the button). Fries: the plate, the opaque box, the arm with the
-gripper open or closed.
+gripper open or closed. Cloth: the garment losing one side per fold, the basket, the fingertip short of the
+edge as the camera sees it (through the wrinkle noise).
 """
 
 from __future__ import annotations
@@ -48,9 +49,27 @@ def _fries_frame(v: np.ndarray) -> np.ndarray:
     return img
 
 
+def _cloth_frame(v: np.ndarray) -> np.ndarray:
+    img = np.empty((*FRAME_HW, 3), np.uint8)
+    img[:] = _BG
+    folds = int(np.argmax(v[:5]))
+    # the garment: a square that loses one side per fold (top, bottom, right, left), then the basket
+    top, bottom, left, right = 8 + 3 * (folds > 0), 24 - 3 * (folds > 1), 6, 26 - 4 * (folds > 2)
+    left += 4 * (folds > 3)
+    if v[7] <= 0.5:
+        img[top:bottom, left:right] = (90, 140, 200)
+    img[26:31, 24:31] = (150, 110, 60)                 # basket
+    x_px = int(round(np.clip(right - 2 * float(v[5]) * 4, 1, 30)))  # fingertip short of the (seen) edge
+    _arm(img, x_px, 14)
+    gap = 0 if v[6] > 0.5 else 2
+    img[14:17, max(0, x_px - 3 - gap):max(0, x_px - 1 - gap)] = _ARM
+    img[14:17, x_px + 1 + gap:x_px + 3 + gap] = _ARM
+    return img
+
+
 def render_frames(task_name: str, vis: np.ndarray) -> np.ndarray:
     """Camera features (N, V) of task `task_name` -> frames (N, 32, 32, 3) uint8."""
-    draw = {"button": _button_frame, "fries": _fries_frame}.get(task_name)
+    draw = {"button": _button_frame, "fries": _fries_frame, "cloth": _cloth_frame}.get(task_name)
     if draw is None:
         raise SimTaskError(f"render: no camera for task {task_name!r}")
     vis = np.asarray(vis)

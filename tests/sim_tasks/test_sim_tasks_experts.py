@@ -17,12 +17,15 @@ def _run(task, policy, n=20):
     return task.metrics()
 
 
-@pytest.mark.parametrize("task", [ButtonTask(), FriesTask()], ids=["button", "fries"])
-def test_expert_solves_task(task):
+@pytest.mark.parametrize("name", ["button", "fries", "cloth"])
+@pytest.mark.parametrize("hz", [1, 10])
+def test_expert_solves_task(name, hz):
+    task = make_task(name, policy_hz=hz)
     glob, atomic = _run(task, lambda t: t.expert_action())
     assert glob.all()
-    if task.name == "button":
+    if task.name != "fries":   # fries: grasp misses and slips are physics, even for the expert
         assert atomic == pytest.approx(1.0)
+    assert task.cfg.ticks_per_step == 100 // hz
 
 
 def test_button_failure_modes_are_scored():
@@ -103,8 +106,10 @@ def test_bad_parameters_are_named_errors():
         record_expert_demos(make_task("fries"), 0, seed=0)
     with pytest.raises(SimTaskError, match=f"outside 1..{MAX_DEMOS}"):
         record_expert_demos(make_task("fries"), MAX_DEMOS + 1, seed=0)
-    with pytest.raises(SimTaskError, match="task 'cloth'"):
-        make_task("cloth")
+    with pytest.raises(SimTaskError, match="task 'rope'"):
+        make_task("rope")
+    with pytest.raises(SimTaskError, match="policy_hz 5"):
+        make_task("button", policy_hz=5)
     with pytest.raises(SimTaskError, match="max_steps"):
         ButtonTaskConfig(max_steps=5)
     with pytest.raises(SimTaskError, match="max_steps"):
@@ -125,5 +130,91 @@ def test_camera_frames_show_the_arm_moving_and_pressing():
     assert len({f.tobytes() for f in frames}) > 3  # the arm moves and presses
     fries = render_frames("fries", np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 1.0]], np.float32))
     assert not np.array_equal(fries[0], fries[1])
-    with pytest.raises(SimTaskError, match="no camera for task 'cloth'"):
-        render_frames("cloth", vis)
+    with pytest.raises(SimTaskError, match="no camera for task 'rope'"):
+        render_frames("rope", vis)
+
+
+def test_one_hz_press_chunk_needs_the_tactile_memory_and_overshoot_is_scored():
+    """At 1 Hz a press chunk descends 1 mm in 100 ticks; the click falls inside a chunk, and pressing again after
+    it (what a policy that did not feel it does) is an overshoot: no clean attempt."""
+    task = make_task("button", policy_hz=1)
+
+    def press_once_more(t):
+        a = t.expert_action()
+        a[(a == RETRACT) & (t.click_step == t.t - 1)] = PRESS
+        return a
+
+    glob, atomic = _run(task, press_once_more)
+    assert np.all(atomic == 0) and task.outcomes()["episodes_with_overshoot"] == 1.0
+    # the click is somewhere inside the chunk, not at its end: the count label steps mid-chunk
+    task.reset(np.array([3]), np.array([4]))
+    inside = []
+    while not task.done.all():
+        before = task.clicks.copy()
+        task.step(task.expert_action())
+        if task.clicks[0] > before[0]:
+            inside.append(int(np.argmax(task.tick_count[0] > before[0])))
+    assert len(inside) == 3 and any(0 < k < 99 for k in inside)
+
+
+def test_over_button_cue_and_weak_led_cue():
+    task = make_task("button", policy_hz=10)
+    init = np.arange(30)
+    vis, _ = task.reset(init, init + 1)
+    leds = []
+    while not task.done.all():
+        over = task.over_slot()
+        assert np.all((vis[:, 12] > 0.5) == over)       # the camera shows the arm over a button
+        leds.append((vis[:, 13:], task.lit.copy()))
+        _, vis, _ = task.step(task.expert_action())
+    glow = np.concatenate([v[lit] for v, lit in leds])
+    dark = np.concatenate([v[~lit] for v, lit in leds])
+    # a weak cue: the means differ by the glow, single frames overlap heavily
+    assert glow.mean() - dark.mean() == pytest.approx(task.cfg.led_cue, abs=0.05)
+    assert np.mean(dark > glow.mean()) > 0.1   # one sigma of camera noise: ~16 % of dark frames look lit
+
+
+def test_true_state_and_subtasks_follow_the_expert():
+    for name in ("button", "fries", "cloth"):
+        task = make_task(name, policy_hz=1)
+        d = record_expert_demos(task, 4, seed=1)
+        assert d.true_state.shape == (int(d.steps.sum()), task.state_dim)
+        n_onehot = task.state_dim - (2 if name == "cloth" else 1)
+        assert np.allclose(d.true_state[:, :n_onehot].sum(1), 1)   # the count / fold one-hot
+        for sub in d.subtasks:
+            assert sub[0] == 0 and np.all(np.diff(sub) >= 0)
+        assert d.tick_count.shape == d.force.shape and d.tick_count.max() >= 3
+
+
+def test_cloth_atomic_failures():
+    task = make_task("cloth", policy_hz=1)
+
+    def pinch_early(t):     # pinch at once: the fingers close on the table
+        a = t.expert_action()
+        a[a == 0] = 1
+        return a
+
+    glob, atomic = _run(task, pinch_early, n=10)
+    assert task.outcomes()["pinches_failed_to_grasp"] > 0.3 and atomic.mean() < 1
+
+    def slide_on(t):        # one chunk more past the edge than the window allows
+        a = t.expert_action()
+        past = t.s - t._edge()
+        a[(a == 1) & (past < t.cfg.grasp_window)] = 0
+        return a
+
+    glob, atomic = _run(task, slide_on, n=10)
+    assert glob.all() and task.outcomes()["pinches_crumpled"] == 1.0 and np.all(atomic == 0)
+
+
+def test_segmentations_are_scored_against_the_ground_truth():
+    from sim_tasks.expert_demos import merge_short_runs, segmentation_f1
+
+    assert merge_short_runs(np.array([0, 0, 0, 1, 2, 2, 2, 3, 3]), 2).tolist() == [0, 0, 0, 0, 1, 1, 1, 2, 2]
+    assert merge_short_runs(np.array([5, 6, 6, 6]), 2).tolist() == [0, 0, 0, 0]
+    d = record_expert_demos(make_task("button", policy_hz=1), 6, seed=0)
+    perfect = segmentation_f1(d, "subtask")
+    assert perfect["f1"] == 1.0
+    for kind in ("force", "events"):
+        r = segmentation_f1(d, kind)
+        assert 0 <= r["f1"] <= 1 and r["true_boundaries"] == perfect["true_boundaries"]
