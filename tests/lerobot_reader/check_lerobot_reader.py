@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -310,6 +311,9 @@ def main(argv=None) -> int:
         # LeRobot and HF datasets cache under HF_HOME: keep it in the work folder, and never reach the hub
         os.environ.update(HF_HOME=str(work / "hf_home"), HF_HUB_OFFLINE="1", HF_DATASETS_OFFLINE="1",
                           OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
+        # torchcodec (LeRobot's video decoder) needs the system's FFmpeg libraries; without them LeRobot logs a long
+        # traceback once per dataset and falls back to pyav. These datasets have no video features: keep it quiet.
+        logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
         try:
             import lerobot
             import torch
