@@ -36,6 +36,13 @@ STEP_MARK_SECTION = ".tm_step_marks"   # (address, TickStep) word pairs of the A
 _CTYPE = {"int8": "int8_t", "uint8": "uint8_t", "int16": "int16_t", "uint16": "uint16_t", "int32": "int32_t",
           "uint32": "uint32_t", "int64": "int64_t"}
 
+SCAN_EL_STRUCT = """/* One SSM state element's constants for the optimized scan, derived from A.q, ssm.bm/bs and y.m/y.s
+ * (the same integers, rearranged so one row reads one contiguous block): aq = A.q; bm = ssm.bm; ym = y.m;
+ * sh = bs | (32 - bs) << 8 | (ys - 33) << 16; c = 2^(bs-1) + 2^(bs+29), so (P + c) >> bs = in + 2^29 for
+ * in = rshift_round(P, bs) (the rounding half of in and the half of the state's shift by 30, in one constant). */
+typedef struct { int32_t aq, bm, ym; uint32_t sh; int64_t c; } tm_scan_el_t;
+"""
+
 LAYER_STRUCT = """typedef struct {
     const int32_t *norm_g; int64_t norm_eps;
     const int8_t *in_w; const int32_t *in_m; const int32_t *in_s;
@@ -50,6 +57,7 @@ LAYER_STRUCT = """typedef struct {
     const int8_t *D_w; const int32_t *D_m; const int32_t *D_s;
     const int32_t *silu_z_p; const int32_t *silu_z_o; const int32_t *gate;
     const int8_t *out_w; const int32_t *out_m; const int32_t *out_s;
+    const tm_scan_el_t *scan_el; const int32_t *aq_max;     /* derived for the optimized scan (SCAN_EL_STRUCT) */
 } tm_layer_t;
 """
 
@@ -100,7 +108,7 @@ def _array(name: str, arr: np.ndarray) -> str:
     vals = [_literal(int(v), ctype) for v in flat]
     rows = ",\n".join("    " + ", ".join(vals[i:i + 16]) for i in range(0, len(vals), 16))
     # 4-byte alignment lets the SIMD dot product load four int8 weights with one LDR.
-    decl = f"static const {ctype} {c_ident(name)}[{max(flat.size, 1)}] __attribute__((aligned(4)))"
+    decl = f"static const {ctype} {c_ident(name)}[{max(flat.size, 1)}] __attribute__((aligned(4), unused))"
     return f"/* {name}: {list(arr.shape)} */\n{decl} = {{\n{rows}\n}};\n"
 
 
@@ -133,6 +141,24 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
     bs_1_31 = bool(bs_all.min() >= 1 and bs_all.max() <= 31)
     ys_all = np.concatenate([np.asarray(secs[f"L{li}.y.s"]).reshape(-1) for li in range(L)])
     ys_33_62 = bool(ys_all.min() >= 33 and ys_all.max() <= 62)
+    exp2 = np.asarray(secs["lut.exp2"], np.int64)
+    exp2_diff = exp2[1:] - exp2[:-1]
+    # The optimized scan (tacmamba_step.c, scan_row_fast) needs: the int16 state (5.3 step 7), every SSM input
+    # shift in 1..31 and every y shift in 33..62 (the shifts it takes from one packed word), the y terms below
+    # 2^29 (TM_Y_TERM_32), and the 2^-f table's slopes below 2^22 in magnitude (so slope << 9 fits int32 for
+    # SMMLAR). Any image outside those bounds runs the reference scan: the same integers.
+    scan_opt = bool(int(c["state_bits"]) == 16 and bs_1_31 and ys_33_62 and y_term_32
+                    and np.abs(exp2_diff).max() < 2 ** 22)
+    # y = sat16(sum_n term_n + D term) in int32 when each row's bound sum_n (2^30 y.m / 2^y.s + 1) plus the D term's
+    # 2^15 127 D.m / 2^D.s stays below 2^31.
+    yacc_32 = all(
+        float(np.max(np.sum(np.asarray(secs[f"L{li}.y.m"], np.float64)
+                            * 2.0 ** (30 - np.asarray(secs[f"L{li}.y.s"], np.float64)) + 1.0, axis=1)
+                     + 32768.0 * 127.0 * np.asarray(secs[f"L{li}.D.m"], np.float64).reshape(-1)
+                     * 2.0 ** -np.asarray(secs[f"L{li}.D.s"], np.float64).reshape(-1) + 1.0)) < 2.0 ** 31
+        for li in range(L))
+    conv_acc_32 = all(float(np.abs(np.asarray(secs[f"L{li}.conv.b"], np.float64)).max()) + K * 127 * 32768 < 2 ** 31
+                      for li in range(L))
     acc_d_32 = D <= INT32_DOT_MAX_TERMS
     acc_e_32 = E <= INT32_DOT_MAX_TERMS
     n_out = C * D
@@ -153,6 +179,8 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
         f"#define TM_Y_TERM_32 {int(y_term_32)}",
         f"#define TM_BS_1_31 {int(bs_1_31)}", f"#define TM_YS_33_62 {int(ys_33_62)}",
         f"#define TM_SIG_P_32 {int(sig_p_32)}",
+        f"#define TM_SCAN_OPT_OK {int(scan_opt)}", f"#define TM_YACC_32 {int(yacc_32)}",
+        f"#define TM_CONV_ACC_32 {int(conv_acc_32)}",
         f"typedef {'int32_t' if acc_d_32 else 'int64_t'} tm_acc_d;   /* dot products over d_model terms */",
         f"typedef {'int32_t' if acc_e_32 else 'int64_t'} tm_acc_e;   /* dot products over d_inner terms */",
         f"#define TM_ACC_D_32 {int(acc_d_32)}", f"#define TM_ACC_E_32 {int(acc_e_32)}",
@@ -174,10 +202,14 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
         "#ifndef TM_STEP_MARK",
         "#define TM_STEP_MARK(step) ((void)0)",
         "#endif", "",
+        SCAN_EL_STRUCT,
         LAYER_STRUCT,
     ]
     for name in needed:
         parts.append(_array(name, secs[name]))
+    parts.append(_exp2_diff_array(exp2_diff))
+    for li in range(L):
+        parts.append(_scan_tables(li, secs, E, N))
     parts.append(f"#define TM_NORM_F_EPS INT64_C({int(secs['norm_f.eps'].reshape(-1)[0])})")
     layer_inits = []
     for li in range(L):
@@ -189,6 +221,7 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
                 vals.append(f"INT64_C({v})" if fld == "norm_eps" else str(v))
             else:
                 vals.append(c_ident(sec))
+        vals += [f"TM_L{li}_SCAN_EL", f"TM_L{li}_AQ_MAX"]
         layer_inits.append("    {" + ", ".join(vals) + "}")
     parts.append("static const tm_layer_t TM_LAYERS[TM_L] = {\n" + ",\n".join(layer_inits) + "\n};")
     # One call per layer with its Delta*A shift (26 + sA - 24, spec 5.3 step 7) as a literal.
@@ -206,6 +239,41 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
     shutil.copyfile(STEP_SOURCE, step_c)
     return GeneratedSources(out_dir=out_dir, sources=[step_c], n_in=C, n_out=n_out,
                             flash_weight_bytes=flash_weight_bytes(image), ram_state_bytes=ram_state_bytes(image))
+
+
+def _exp2_diff_array(diff: np.ndarray) -> str:
+    """The slopes X[j+1] - X[j] of lut.exp2 (256 entries): pre-shifted by 9 for the DSP path's SMMLAR (w << 7), raw
+    for the 32-bit split interpolation elsewhere. Derived from the image's table, not recomputed."""
+    def body(v):
+        vals = [str(int(x)) for x in v]
+        return ",\n".join("    " + ", ".join(vals[i:i + 12]) for i in range(0, len(vals), 12))
+    decl = "static const int32_t TM_EXP2_DIFF[256] __attribute__((aligned(4), unused))"
+    return ("/* lut.exp2 slopes X[j+1] - X[j] (x 2^9 on DSP cores) */\n"
+            "#if defined(__ARM_FEATURE_DSP) && __ARM_FEATURE_DSP \\\n"
+            "    && !(defined(TM_KERNEL_REFERENCE) && TM_KERNEL_REFERENCE)\n"
+            f"{decl} = {{\n{body(diff * 512)}\n}};\n#else\n{decl} = {{\n{body(diff)}\n}};\n#endif\n")
+
+
+def _scan_tables(li: int, secs: dict, E: int, N: int) -> str:
+    """TM_L{li}_SCAN_EL (tm_scan_el_t [E N], see SCAN_EL_STRUCT) and TM_L{li}_AQ_MAX (int32 [E], max_n A.q[e, n])."""
+    L = f"L{li}."
+    aq = np.asarray(secs[L + "A.q"], np.int64).reshape(E, N)
+    bm = np.asarray(secs[L + "ssm.bm"], np.int64).reshape(E, N)
+    bs = np.asarray(secs[L + "ssm.bs"], np.int64).reshape(E, N)
+    ym = np.asarray(secs[L + "y.m"], np.int64).reshape(E, N)
+    ys = np.asarray(secs[L + "y.s"], np.int64).reshape(E, N)
+    bsc = np.clip(bs, 1, 31)          # out-of-range images never take the optimized path (TM_SCAN_OPT_OK 0)
+    sh = bsc | ((32 - bsc) << 8) | (np.clip(ys - 33, 0, 255) << 16)
+    rows = []
+    for e in range(E):
+        for n in range(N):
+            b = int(bsc[e, n])
+            cc = (1 << (b - 1)) + (1 << (b + 29))
+            rows.append(f"    {{{int(aq[e, n])}, {int(bm[e, n])}, {int(ym[e, n])}, {int(sh[e, n])}u, INT64_C({cc})}}")
+    el = (f"static const tm_scan_el_t TM_L{li}_SCAN_EL[{E * N}] __attribute__((aligned(8), unused)) = {{\n"
+          + ",\n".join(rows) + "\n};\n")
+    mx = ", ".join(str(int(v)) for v in aq.max(axis=1))
+    return el + f"static const int32_t TM_L{li}_AQ_MAX[{E}] __attribute__((aligned(4), unused)) = {{{mx}}};\n"
 
 
 def _write(path: Path, text: str) -> None:

@@ -61,18 +61,26 @@ def _run(cmd: list[str], what: str) -> str:
     return proc.stdout
 
 
-def build_host_library(sources: list[Path], include_dir: Path, out: Path) -> Path:
-    """gcc -shared build of the kernel sources (without the bare-metal runtime) for ctypes."""
+REFERENCE_KERNEL_FLAGS = ["-DTM_KERNEL_REFERENCE=1"]   # the plain C reference kernel (tacmamba_step.c)
+
+
+def build_host_library(sources: list[Path], include_dir: Path, out: Path, reference_kernel: bool = False) -> Path:
+    """gcc -shared build of the kernel sources (without the bare-metal runtime) for ctypes; reference_kernel builds
+    the plain C reference kernel instead of the optimized one (the same integers)."""
     if not have_host_gcc():
         raise ToolchainMissing("host C compiler 'gcc' not found (apt-get install -y gcc)")
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = ["gcc", *C_FLAGS, "-fPIC", "-shared", f"-I{include_dir}", *map(str, sources), "-o", str(out)]
+    extra = REFERENCE_KERNEL_FLAGS if reference_kernel else []
+    cmd = ["gcc", *C_FLAGS, *extra, "-fPIC", "-shared", f"-I{include_dir}", *map(str, sources), "-o", str(out)]
     _run(cmd, "host gcc build")
     return out
 
 
-def build_target(sources: list[Path], include_dir: Path, out_dir: Path, cpu: str = "cortex-m4") -> TargetBuild:
-    """Bare-metal build for `cpu` (a key of CPU_FLAGS): returns the flat binary and its section sizes."""
+def build_target(sources: list[Path], include_dir: Path, out_dir: Path, cpu: str = "cortex-m4",
+                 reference_kernel: bool = False) -> TargetBuild:
+    """Bare-metal build for `cpu` (a key of CPU_FLAGS): returns the flat binary and its section sizes.
+    reference_kernel: build the plain C reference kernel (no DSP instructions, no assembly) instead of the optimized
+    one; both compute the same integers."""
     if cpu not in CPU_FLAGS:
         raise FirmwareSimError(f"cpu={cpu!r} is not supported; expected one of {sorted(CPU_FLAGS)}")
     if not have_arm_gcc():
@@ -80,7 +88,8 @@ def build_target(sources: list[Path], include_dir: Path, out_dir: Path, cpu: str
     out_dir.mkdir(parents=True, exist_ok=True)
     elf = out_dir / f"fw_{cpu}.elf"
     binary = out_dir / f"fw_{cpu}.bin"
-    cmd = [ARM_GCC, *CPU_FLAGS[cpu], *C_FLAGS, "-g", "-ffreestanding", "-fno-builtin", "-nostdlib",
+    extra = REFERENCE_KERNEL_FLAGS if reference_kernel else []
+    cmd = [ARM_GCC, *CPU_FLAGS[cpu], *C_FLAGS, *extra, "-g", "-ffreestanding", "-fno-builtin", "-nostdlib",
            "-ffunction-sections", "-fdata-sections", "-Wl,--gc-sections",
            f"-T{RUNTIME_DIR / 'cortex_m.ld'}", f"-I{include_dir}", f"-I{RUNTIME_DIR}",
            str(RUNTIME_DIR / "fw_runtime.c"), *map(str, sources), "-lgcc", "-o", str(elf)]

@@ -100,13 +100,15 @@ class ReferenceTickKernel:
 class HostCTickKernel:
     """The generated C on the host: for fast bit-exact tests and long rollouts."""
 
-    def __init__(self, image: FirmwareImage, work_dir: Path | None = None):
+    def __init__(self, image: FirmwareImage, work_dir: Path | None = None, reference_kernel: bool = False):
+        """reference_kernel: the plain C reference kernel instead of the optimized one (the same integers)."""
         self._tmp = None
         if work_dir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="fwsim_host_")
             work_dir = Path(self._tmp.name)
         gen: GeneratedSources = generate(image, Path(work_dir) / "src")
-        lib_path = build_host_library(gen.sources, gen.out_dir, Path(work_dir) / "libtacmamba_step.so")
+        lib_path = build_host_library(gen.sources, gen.out_dir, Path(work_dir) / "libtacmamba_step.so",
+                                      reference_kernel=reference_kernel)
         self.lib = ctypes.CDLL(str(lib_path))
         self.lib.fw_tick.restype = ctypes.c_int32
         self.lib.fw_tick.argtypes = []
@@ -144,16 +146,19 @@ class EmulatedTickKernel:
     """The generated C on the emulated MCU of `profile` (its build_cpu)."""
 
     def __init__(self, image: FirmwareImage, profile: MCUProfile, work_dir: Path | None = None,
-                 check_reference: bool = True, step_marks: bool = False, bound: str = "nominal"):
+                 check_reference: bool = True, step_marks: bool = False, bound: str = "nominal",
+                 reference_kernel: bool = False):
         """step_marks: build with the tick-step markers and record per-step instructions: the sum over the ticks
         (`step_instructions_sum`) and the split of the tick with the most instructions (`worst_tick_steps`, with
-        its modelled cycles at `bound`, `worst_tick_cycles`)."""
+        its modelled cycles at `bound`, `worst_tick_cycles`). reference_kernel: run the plain C reference kernel
+        (cross_build.REFERENCE_KERNEL_FLAGS) instead of the optimized one."""
         self._tmp = None
         if work_dir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="fwsim_arm_")
             work_dir = Path(self._tmp.name)
         gen = generate(image, Path(work_dir) / "src", step_marks=step_marks)
-        self.build = build_target(gen.sources, gen.out_dir, Path(work_dir) / "build", profile.build_cpu)
+        self.build = build_target(gen.sources, gen.out_dir, Path(work_dir) / "build", profile.build_cpu,
+                                  reference_kernel=reference_kernel)
         marks = None
         if step_marks:
             from .step_breakdown import read_step_marks
@@ -165,7 +170,7 @@ class EmulatedTickKernel:
         self.step_instructions_sum = None
         self.worst_tick_steps = None
         self.worst_tick_cycles = 0.0
-        self.name = f"generated C on {self.emu.name}"
+        self.name = f"generated C{' (reference kernel)' if reference_kernel else ''} on {self.emu.name}"
         self.n_out = gen.n_out
         self.requant = wire_requant(image)
         self.frac_bits = self.requant[0]

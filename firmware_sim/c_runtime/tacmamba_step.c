@@ -17,6 +17,20 @@
  */
 #include <stdint.h>
 
+/* TM_KERNEL_REFERENCE=1 (a -D flag) builds the plain C reference kernel: no DSP instructions, no inline assembly,
+ * the scan as the spec writes it. The default builds the optimized kernel: on Armv7E-M cores (Cortex-M4/M7,
+ * __ARM_FEATURE_DSP) SMLAD/SXTB16 dot products and SMMULR/SMMLAR/SMLAL/SSAT in the scan, elsewhere (Cortex-M0+,
+ * host) the same restructured scan with 32-bit multiplies. Both compute the same integers (TFLite Micro style:
+ * reference and optimized kernels behind one interface; tests/firmware_sim compare them on the emulator). */
+#ifndef TM_KERNEL_REFERENCE
+#define TM_KERNEL_REFERENCE 0
+#endif
+#if defined(__ARM_FEATURE_DSP) && __ARM_FEATURE_DSP && !TM_KERNEL_REFERENCE
+#define TM_DSP 1
+#else
+#define TM_DSP 0
+#endif
+
 #include "fw_kernel.h"
 #include "fw_model_data.h"
 #if defined(__ARM_FEATURE_SAT) || defined(__ARM_FEATURE_SIMD32)
@@ -76,9 +90,40 @@ static inline i64 mulshift(i64 a, i32 m, int s) { return rshift_round(a * (i64)m
 /* 32 x 32 -> 64 signed product. On Arm cores a single SMULL (inline asm: GCC otherwise sometimes widens
  * an operand it has already sign-extended and emits a three-instruction 64 x 64 multiply). */
 static inline i64 smull(i32 a, i32 b) {
-#if defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_7M__)
+#if (defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_7M__)) && !TM_KERNEL_REFERENCE
     u32 lo, hi;
     __asm__("smull %0, %1, %2, %3" : "=&r"(lo), "=&r"(hi) : "r"(a), "r"(b));
+    return (i64)(((u64)hi << 32) | lo);
+#elif defined(__ARM_ARCH_6M__) && !TM_KERNEL_REFERENCE
+    /* ARMv6-M has only MULS (32 x 32 -> low 32 bits): four 16 x 16 products inline instead of libgcc's 64 x 64
+     * __aeabi_lmul (a call, register saves, products of the sign-extended high words). With a = ah 2^16 + al and
+     * b = bh 2^16 + bl (al, bl in [0, 2^16)): |ah bl|, |al bh| < 2^31 and al bl < 2^32, so no product overflows.
+     * GCC's Thumb-1 code for the same C is three times longer (64-bit adds through the stack), hence assembly:
+     * 4 MULS and 13 data-processing instructions; the cross products' halves are added with carry. */
+    u32 lo, hi, al, bl, t;
+    __asm__(".syntax unified\n\t"       /* GCC passes Thumb-1 inline assembly in divided syntax */
+            "uxth %[al], %[a]\n\t"
+            "uxth %[bl], %[b]\n\t"
+            "asrs %[a], %[a], #16\n\t"
+            "asrs %[b], %[b], #16\n\t"
+            "movs %[lo], %[al]\n\t"
+            "muls %[lo], %[bl]\n\t"      /* al bl */
+            "muls %[al], %[b]\n\t"       /* al bh */
+            "muls %[bl], %[a]\n\t"       /* ah bl */
+            "movs %[hi], %[a]\n\t"
+            "muls %[hi], %[b]\n\t"       /* ah bh */
+            "lsls %[t], %[al], #16\n\t"
+            "asrs %[al], %[al], #16\n\t"
+            "adds %[lo], %[lo], %[t]\n\t"
+            "adcs %[hi], %[al]\n\t"
+            "lsls %[t], %[bl], #16\n\t"
+            "asrs %[bl], %[bl], #16\n\t"
+            "adds %[lo], %[lo], %[t]\n\t"
+            "adcs %[hi], %[bl]\n\t"
+            ".syntax divided"
+            : [lo] "=&l"(lo), [hi] "=&l"(hi), [al] "=&l"(al), [bl] "=&l"(bl), [t] "=&l"(t), [a] "+l"(a), [b] "+l"(b)
+            :
+            : "cc");
     return (i64)(((u64)hi << 32) | lo);
 #else
     return (i64)a * (i64)b;
@@ -88,12 +133,12 @@ static inline i64 smull(i32 a, i32 b) {
 /* acc + a * b with a 32 x 32 -> 64 product: one SMLAL on ARMv7-M (the product is accumulated into the
  * 64-bit register pair, so adding a rounding half or a second term costs no separate 64-bit add). */
 static inline i64 smlal(i64 acc, i32 a, i32 b) {
-#if defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_7M__)
+#if (defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_7M__)) && !TM_KERNEL_REFERENCE
     u32 lo = (u32)acc, hi = (u32)((u64)acc >> 32);
     __asm__("smlal %0, %1, %2, %3" : "+r"(lo), "+r"(hi) : "r"(a), "r"(b));
     return (i64)(((u64)hi << 32) | lo);
 #else
-    return acc + (i64)a * (i64)b;
+    return acc + smull(a, b);
 #endif
 }
 
@@ -114,7 +159,7 @@ static inline i64 mulshift_1_31(i32 a, i32 m, int s) {
 static inline int16_t state_update(i32 dA, i32 h, i64 in) {
     const u64 t = (u64)smlal(in + ((i64)1 << 29), dA, h);
     const i32 r = (i32)(((u32)t >> 30) | ((u32)(t >> 32) << 2));
-#if defined(__ARM_FEATURE_SAT) && __ARM_FEATURE_SAT
+#if defined(__ARM_FEATURE_SAT) && __ARM_FEATURE_SAT && !TM_KERNEL_REFERENCE
     return (int16_t)__ssat(r, 16);
 #else
     return (int16_t)(r > 32767 ? 32767 : (r < -32768 ? -32768 : r));
@@ -206,9 +251,10 @@ static inline i64 interp_u16(const uint16_t *t, i64 j, i64 w) {
     return a + rshift_round(((i64)t[j + 1] - a) * w, 16);
 }
 
+/* Only for lut.log1px, whose entries lie in [2^29, 2^30]: the slope fits int32 and the product is 32 x 32 -> 64. */
 static inline i64 interp_i32(const int32_t *t, i64 j, i64 w) {
-    const i64 a = t[j];
-    return a + rshift_round(((i64)t[j + 1] - a) * w, 16);
+    const i32 a = t[j];
+    return a + rshift_round(smull(t[j + 1] - a, (i32)w), 16);
 }
 
 static i64 sigmoid_q15(i32 v, i32 mp, i32 sp) {
@@ -252,7 +298,7 @@ static i32 softplus_q26(i32 v, const i32 *prm) {
     const i64 e = exp2neg_q30(mulshift32((i32)a, prm[0], prm[1]));
     const i64 j = e >> 22, w = (e >> 6) & 0xFFFF;
     const i64 lv = j >= 256 ? (i64)TM_LUT_LOG1PX[256] : interp_i32(TM_LUT_LOG1PX, j, w);
-    const i64 lp = rshift_round(e * lv, 34);
+    const i64 lp = rshift_round(smull((i32)e, (i32)lv), 34);     /* e, lv <= 2^30 */
     return (i32)(lp + (v > 0 ? mulshift32(v, prm[2], prm[3]) : 0));
 }
 
@@ -267,7 +313,7 @@ static inline i32 dot_plain(const int8_t *w, const int16_t *x, int n) {
     return acc;
 }
 
-#if defined(__ARM_FEATURE_SIMD32) && __ARM_FEATURE_SIMD32
+#if defined(__ARM_FEATURE_SIMD32) && __ARM_FEATURE_SIMD32 && !TM_KERNEL_REFERENCE
 #define TM_HAVE_SIMD 1
 static uint32_t s_perm[TM_E + TM_D];   /* pre-permuted input pairs for the SIMD dot products */
 /* xp[2g] = (x[4g], x[4g+2]), xp[2g+1] = (x[4g+1], x[4g+3]) as (low, high) int16 lanes. */
@@ -353,6 +399,138 @@ static inline tm_acc_e dot_e(const int8_t *w, const int16_t *x) {
 #endif
 }
 
+/* ------------------------------------------------------------------ optimized selective scan (5.3 steps 7-8)
+ * The same integers as the spec's per-element formulas, with the per-element work cut to a few multiplies:
+ *  - t = rshift_round(delta Aq, ts) = rshift_round((delta << (32 - ts)) Aq, 32): one SMMULR when the row's
+ *    delta < 2^(ts-1) (so delta << (32 - ts) fits int32) and ts <= 32; and when t < 31 2^24 for the row's largest
+ *    Aq (t grows with Aq, delta >= 0), no element of the row decays to 0, so the per-element test goes too.
+ *    Rows outside that (large Delta) take the general row loop below.
+ *  - 2^-t: X[j] + rshift_round(dX[j] w, 16) = X[j] + rshift_round((dX[j] 2^9)(w 2^7), 32), one SMMLAR
+ *    (|dX| < 2^22, checked by codegen); elsewhere the split w = wh 2^8 + wl keeps both products below 2^30:
+ *    rshift_round(dX w, 16) = (dX wh + ((dX wl + 2^15) >> 8)) >> 8 (nested floors). Then rshift_round(m, k).
+ *  - in + 2^29 = (p bm + c) >> bs with c = 2^(bs-1) + 2^(bs+29) (floor((floor(v / 2^bs) + a) = floor((v + a 2^bs)
+ *    / 2^bs)), one SMLAL and a two-word shift; |p bm + c| < 2^61 + 2^61.
+ *  - h = sat16((in + 2^29 + dA h) >> 30): one SMLAL; |dA h + in| < 2^61, so the shifted value fits 32 bits.
+ *  - y term rshift_round(hC ym, ys), ys >= 33: only the high word of the product, ((hi >> (ys - 33)) + 1) >> 1;
+ *    |term| < 2^29 (TM_Y_TERM_32), so the +1 cannot overflow. */
+#define TM_SCAN_OPT (TM_SCAN_OPT_OK && !TM_KERNEL_REFERENCE)
+#if TM_SCAN_OPT
+#if TM_DSP
+static inline i32 smmulr(i32 a, i32 b) {          /* rshift_round(a b, 32) */
+    i32 r;
+    __asm__("smmulr %0, %1, %2" : "=r"(r) : "r"(a), "r"(b));
+    return r;
+}
+static inline i32 smmlar(i32 acc, i32 a, i32 b) { /* acc + rshift_round(a b, 32) */
+    i32 r;
+    __asm__("smmlar %0, %1, %2, %3" : "=r"(r) : "r"(a), "r"(b), "r"(acc));
+    return r;
+}
+#else
+static inline i32 smmulr(i32 a, i32 b) { return (i32)((smull(a, b) + ((i64)1 << 31)) >> 32); }
+#endif
+
+/* 2^-t in Q30 for 0 <= t < 31 2^24 (Q24): exp2neg_q30 of the spec without its t >= 31 2^24 test. */
+static inline i32 exp2_q30_small(u32 t) {
+    const u32 j = (t >> 16) & 0xFFu, k = t >> 24;
+#if TM_DSP
+    const i32 m = smmlar(TM_LUT_EXP2[j], TM_EXP2_DIFF[j], (i32)((t & 0xFFFFu) << 7));
+#else
+    const i32 d = TM_EXP2_DIFF[j];
+    const i32 m = TM_LUT_EXP2[j] + ((d * (i32)((t >> 8) & 0xFFu) + ((d * (i32)(t & 0xFFu) + 0x8000) >> 8)) >> 8);
+#endif
+    return (m + ((1 << k) >> 1)) >> k;
+}
+
+/* acc + dA h for the decay dA in [0, 2^30] and the int16 state h. ARMv6-M: dA = aH 2^15 + aL (aL < 2^15) gives two
+ * 16 x 16 products, |h aH| <= 2^30 and |h aL| < 2^30, added at their offsets with carry (12 instructions, no
+ * general 32 x 32 -> 64 product). Elsewhere one SMLAL or the 64-bit multiply-add. */
+static inline i64 smlal_decay(i64 acc, i32 dA, i32 h) {
+#if defined(__ARM_ARCH_6M__)
+    u32 lo = (u32)acc, hi = (u32)((u64)acc >> 32), ah, al, t;
+    __asm__(".syntax unified\n\t"
+            "lsrs %[ah], %[dA], #15\n\t"
+            "lsls %[al], %[dA], #17\n\t"
+            "lsrs %[al], %[al], #17\n\t"
+            "muls %[ah], %[h]\n\t"
+            "muls %[al], %[h]\n\t"
+            "lsls %[t], %[ah], #15\n\t"
+            "asrs %[ah], %[ah], #17\n\t"
+            "adds %[lo], %[lo], %[t]\n\t"
+            "adcs %[hi], %[ah]\n\t"
+            "asrs %[t], %[al], #31\n\t"
+            "adds %[lo], %[lo], %[al]\n\t"
+            "adcs %[hi], %[t]\n\t"
+            ".syntax divided"
+            : [lo] "+l"(lo), [hi] "+l"(hi), [ah] "=&l"(ah), [al] "=&l"(al), [t] "=&l"(t)
+            : [dA] "l"(dA), [h] "l"(h)
+            : "cc");
+    return (i64)(((u64)hi << 32) | lo);
+#else
+    return smlal(acc, dA, h);
+#endif
+}
+
+/* One state element: new h (stored) and its y term. */
+static inline __attribute__((always_inline)) i32 scan_el(const tm_scan_el_t *el, i32 dA, i32 dx, i32 b, i32 cn,
+                                                         int16_t *slot) {
+    const u32 sh = el->sh, bs = sh & 0xFFu, rbs = (sh >> 8) & 0xFFu;
+    const u64 v = (u64)smlal(el->c, dx * b, el->bm);                        /* p bm + c, p = dx B */
+    const u32 lo = (u32)v, hi = (u32)(v >> 32);
+    const i64 in = (i64)(((u64)(u32)((i32)hi >> bs) << 32) | ((lo >> bs) | (hi << rbs)));   /* in + 2^29 */
+    const u64 t = (u64)smlal_decay(in, dA, *slot);
+    const i32 r = (i32)(((u32)t >> 30) | ((u32)(t >> 32) << 2));
+#if TM_DSP
+    const i32 h = __ssat(r, 16);
+#else
+    const i32 h = r > 32767 ? 32767 : (r < -32768 ? -32768 : r);
+#endif
+    *slot = (int16_t)h;
+    const i32 q = (i32)((u64)smull(h * cn, el->ym) >> 32) >> (sh >> 16);
+    return (q + 1) >> 1;
+}
+
+#if TM_YACC_32
+typedef i32 tm_yacc_t;
+#else
+typedef i64 tm_yacc_t;
+#endif
+
+/* The general row (large Delta): t in 64 bits and the spec's t >= 31 2^24 test per element. Rare, not unrolled. */
+static __attribute__((noinline)) tm_yacc_t scan_row_general(const tm_scan_el_t *el, i32 delta, int t_shift,
+                                                            i32 dx, const int16_t *B, const int16_t *Cv,
+                                                            int16_t *hr) {
+    tm_yacc_t yacc = 0;
+    for (int n = 0; n < TM_N; n++) {
+        const i64 t = rshift_round(smull(delta, el[n].aq), t_shift);
+        const i32 dA = t >= ((i64)31 << 24) ? 0 : exp2_q30_small((u32)t);
+        yacc += scan_el(&el[n], dA, dx, B[n], Cv[n], &hr[n]);
+    }
+    return yacc;
+}
+
+/* sum_n y term of row e after updating its N state elements (spec 5.3 steps 7-8 without the D term). */
+static inline __attribute__((always_inline)) tm_yacc_t scan_row(const tm_scan_el_t *el, i32 aq_max, i32 delta,
+                                                                const int t_shift, i32 dx, const int16_t *B,
+                                                                const int16_t *Cv, int16_t *hr) {
+#if defined(TM_SCAN_FORCE_GENERAL) && TM_SCAN_FORCE_GENERAL
+    (void)aq_max;   /* test builds: every row through the general loop */
+#else
+    if (t_shift >= 1 && t_shift <= 32 && delta < ((i32)1 << (t_shift - 1))) {
+        const i32 ds = delta * ((i32)1 << (32 - t_shift));
+        if (smmulr(ds, aq_max) < ((i32)31 << 24)) {
+            tm_yacc_t yacc = 0;
+#pragma GCC unroll 1
+            for (int n = 0; n < TM_N; n++)
+                yacc += scan_el(&el[n], exp2_q30_small((u32)smmulr(ds, el[n].aq)), dx, B[n], Cv[n], &hr[n]);
+            return yacc;
+        }
+    }
+#endif
+    return scan_row_general(el, delta, t_shift, dx, B, Cv, hr);
+}
+#endif
+
 /* ------------------------------------------------------------------ one Mamba block (5.3) */
 /* Always inlined into one copy per layer (TM_RUN_LAYERS in fw_model_data.h passes the layer's Delta*A
  * shift as a literal), so the hottest shift, once per (e, n), is a constant shift. */
@@ -390,7 +568,12 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
 #if TM_K > 1
         conv[e][TM_K - 2] = s_xz[e];
 #endif
+#if TM_CONV_ACC_32
+        /* codegen checked |conv.b| + K 127 2^15 < 2^31: the sum fits int32, one 32 x 32 -> 64 product */
+        s_xs[e] = silu(sat16(mulshift32((i32)acc, P->conv_m[e], P->conv_s[e])), P->silu_x_p, P->silu_x_o);
+#else
         s_xs[e] = silu(sat16(mulshift(acc, P->conv_m[e], P->conv_s[e])), P->silu_x_p, P->silu_x_o);
+#endif
     }
     /* 5. x_proj -> (dr, B, C) */
     TM_STEP_MARK(TM_STEP_X_PROJ_DELTA);
@@ -415,7 +598,11 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         /* 7. selective SSM row e, Eq. (2): h = exp(Delta A) h + (Delta x) B */
         TM_STEP_MARK(TM_STEP_SCAN);
         const i32 xs = s_xs[e];
-        const i32 dx = sat16(mulshift((i64)delta * xs, P->dx_m[e], P->dx_s[e]));
+        /* (delta xs) dx.m = delta (xs dx.m): the same product, and |xs dx.m| < 2^15 2^15 fits int32 (M15). */
+        const i32 dx = sat16(rshift_round(smull(delta, xs * P->dx_m[e]), P->dx_s[e]));
+#if TM_SCAN_OPT
+        const i64 ysum = scan_row(P->scan_el + e * TM_N, P->aq_max[e], delta, t_shift, dx, B, Cv, ssm[e]);
+#else
         const int32_t *aq = P->A_q + e * TM_N;
         tm_state_t *hr = ssm[e];
         i64 yacc = 0;
@@ -445,6 +632,7 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
 #endif
         }
         const i64 ysum = yacc;
+#endif
         /* 8. y = C h + D x, 9. gate with SiLU(z) */
         const int16_t y = sat16(ysum + mulshift32(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
         TM_STEP_MARK(TM_STEP_GATE);

@@ -115,3 +115,63 @@ def test_host_c_builds_and_matches_for_a_revin_none_d_state_8_encoder(stream, tm
     ref, host = Stream(ReferenceStep(img)), HostCTickKernel(img, tmp_path)
     for v in stream[:600]:
         np.testing.assert_array_equal(ref.step(np.array([v])), host.step(v))
+
+
+@needs_gcc
+@pytest.mark.parametrize("flags", [["-DTM_KERNEL_REFERENCE=1"], ["-DTM_SCAN_FORCE_GENERAL=1"]],
+                         ids=["reference_kernel", "general_scan_rows"])
+def test_host_c_variants_match_the_numpy_reference(default_image, stream, reference_outputs, tmp_path, flags):
+    """The plain C reference kernel, and the optimized kernel with every scan row through its general (large Delta)
+    loop, give the numpy reference's integers on the host."""
+    import ctypes
+
+    from firmware_sim.c_codegen import generate
+    from firmware_sim.cross_build import C_FLAGS, _run
+
+    gen = generate(default_image, tmp_path / "src")
+    assert "#define TM_SCAN_OPT_OK 1" in (gen.out_dir / "fw_model_data.h").read_text()
+    lib_path = tmp_path / "lib.so"
+    _run(["gcc", *C_FLAGS, *flags, "-fPIC", "-shared", f"-I{gen.out_dir}", *map(str, gen.sources), "-o",
+          str(lib_path)], "host gcc build")
+    lib = ctypes.CDLL(str(lib_path))
+    lib.fw_init()
+    fw_in = (ctypes.c_int32 * 1).in_dll(lib, "fw_in")
+    fw_out = (ctypes.c_int16 * 16).in_dll(lib, "fw_out")
+    n = 1500
+    outs = []
+    for v in stream[:n]:
+        fw_in[0] = int(v)
+        lib.fw_tick()
+        outs.append(np.frombuffer(fw_out, np.int16).copy())
+    mism = np.flatnonzero((np.stack(outs) != reference_outputs[:n]).any(axis=1))
+    assert mism.size == 0, f"{flags} differs from the numpy reference at ticks {mism[:10]}"
+
+
+@pytest.mark.needs_arm
+@pytest.mark.parametrize("profile", ["cortex-m4f-168", "cortex-m0plus-64"])
+def test_optimized_and_reference_kernels_agree_on_the_emulator(default_image, stream, reference_outputs, tmp_path,
+                                                               profile):
+    """TFLite-Micro style: the optimized kernel (DSP instructions on the M4, 32-bit multiplies on the M0+) and the plain
+    C reference kernel, built for the same core, give identical outputs tick by tick, equal to the numpy reference,
+    and the optimized one runs fewer instructions."""
+    from firmware_sim.mcu_profiles import get_profile
+    from firmware_sim.tick_kernels import EmulatedTickKernel
+
+    prof = get_profile(profile)
+    opt = EmulatedTickKernel(default_image, prof, tmp_path / "opt", check_reference=False)
+    ref = EmulatedTickKernel(default_image, prof, tmp_path / "ref", check_reference=False, reference_kernel=True)
+    assert "reference kernel" in ref.name and "reference kernel" not in opt.name
+    opt.reset()
+    ref.reset()
+    n = 300
+    a, b, ia, ib = [], [], [], []
+    for v in stream[:n]:
+        ta, tb = opt.tick(int(v)), ref.tick(int(v))
+        a.append(ta.out)
+        b.append(tb.out)
+        ia.append(ta.instructions)
+        ib.append(tb.instructions)
+    a, b = np.stack(a), np.stack(b)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, reference_outputs[:n])
+    assert max(ia) < 0.9 * max(ib), (max(ia), max(ib))
