@@ -9,7 +9,7 @@ DEMO_OUT ?= build/demo
 # `python -m tacmamba train --task button --out DIR` (TrainConfig defaults) or `bench-accuracy`.
 DEMO_TRAIN_FLAGS ?= --stage1-steps 20 --short-steps 300 --readout-steps 400 --window 2000 --episodes 24 --eval-episodes 2
 
-.PHONY: venv toolchain test demo lint bench clean
+.PHONY: venv toolchain test demo lint bench clean lerobot-python lerobot-env lerobot-check
 
 venv: $(STAMP)
 
@@ -38,6 +38,28 @@ $(STAMP): pyproject.toml
 
 test: venv toolchain
 	$(PY) -m pytest -q -n auto --durations=15
+
+# LeRobot's own reader on our datasets (optional): lerobot[dataset]==0.6.1 needs Python >= 3.12 and brings its own
+# torch (for 3.12 PyPI has only the CUDA build: 5.4 GB, ~3 min here), so it gets its own environment.
+# `make lerobot-check` builds the datasets with this project's CLIs and reads them with LeRobot; `make test` runs the
+# same check (tests/lerobot_reader) when .venv-lerobot exists and skips, naming this target, when it does not.
+PYTHON312 ?= $(firstword $(wildcard $(HOME)/.pyenv/versions/3.12*/bin/python) $(shell command -v python3.12 2>/dev/null))
+LEROBOT_VENV := .venv-lerobot
+LEROBOT_STAMP := $(LEROBOT_VENV)/.installed
+
+lerobot-python:
+	@test -n "$(PYTHON312)" && "$(PYTHON312)" -c 'import sys; assert sys.version_info[:2] >= (3, 12)' \
+	  || { echo "no Python >= 3.12 found (set PYTHON312=/path/to/python3.12)" >&2; exit 1; }
+
+lerobot-env: $(LEROBOT_STAMP)
+
+$(LEROBOT_STAMP): | lerobot-python
+	test -x $(LEROBOT_VENV)/bin/python || $(PYTHON312) -m venv $(LEROBOT_VENV)
+	$(LEROBOT_VENV)/bin/python -m pip install -q --disable-pip-version-check 'lerobot[dataset]==0.6.1'
+	touch $(LEROBOT_STAMP)
+
+lerobot-check: venv lerobot-env
+	$(LEROBOT_VENV)/bin/python tests/lerobot_reader/check_lerobot_reader.py --main-python $(PY)
 
 lint: venv
 	$(PY) -m ruff check .
