@@ -1,4 +1,4 @@
-"""``python -m stage2 bench``: Stage 2 of the paper re-measured on the simulated button / fries tasks."""
+"""``python -m stage2 bench``: Stage 2 of the paper re-measured on the simulated button / fries / cloth tasks."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import argparse
 from pathlib import Path
 
 from sim_tasks import MAX_DEMOS, TASKS
-from stage2.config import MAX_TRAIN_STEPS, BenchConfig
+from sim_tasks.registry import POLICY_HZ
+from stage2.config import ENCODER_SOURCES, MAX_TRAIN_STEPS, PHASE_SOURCES, BenchConfig
 from stage2.errors import Stage2Error
 from tacbase.cli_runner import add_quiet, bounded_int, run
 
@@ -24,15 +25,35 @@ def _steps(text: str) -> tuple[int, ...]:
 
 def _add_bench(sub) -> None:
     d = BenchConfig()
-    p = sub.add_parser("bench", help="train and evaluate the stand-in VLA (vision-only, tactile uniform, "
-                                     "tactile phase-uniform) on one simulated task",
+    p = sub.add_parser("bench", help="train and evaluate the stand-in VLA (true-state, vision-only, tactile "
+                                     "uniform, tactile phase-uniform) beside the scripted expert on one simulated "
+                                     "task",
                        description=__doc__.splitlines()[0])
     p.add_argument("--task", choices=TASKS, required=True)
     p.add_argument("--steps", type=_steps, default=d.train_steps,
-                   help="comma-separated training steps to evaluate at (default 250,500,1000,2000,4000)")
+                   help="comma-separated training steps to evaluate at (snapshots of one cosine-schedule run; "
+                        f"default {','.join(map(str, d.train_steps))})")
     p.add_argument("--demos", type=bounded_int(10, MAX_DEMOS, "--demos"), default=d.n_demos,
                    help=f"expert demonstrations (default {d.n_demos})")
-    p.add_argument("--checkpoint", default=None, help="trained TacMamba checkpoint (default: seeded random init)")
+    p.add_argument("--checkpoint", default=None,
+                   help="trained TacMamba checkpoint (default: --encoder decides)")
+    p.add_argument("--encoder", choices=ENCODER_SOURCES, default=d.encoder,
+                   help="without --checkpoint: 'sim' trains Stage 1 + readout on the simulator's own force streams "
+                        "(default), 'random' keeps a seeded random initialisation")
+    p.add_argument("--encoder-demos", type=bounded_int(8, MAX_DEMOS, "--encoder-demos"), default=d.encoder_demos,
+                   help=f"expert demonstrations the encoder trains on (default {d.encoder_demos})")
+    p.add_argument("--encoder-stage1-steps", type=bounded_int(0, 100_000, "--encoder-stage1-steps"),
+                   default=d.encoder_stage1_steps, help=f"Stage-1 steps (default {d.encoder_stage1_steps})")
+    p.add_argument("--encoder-readout-steps", type=bounded_int(0, 100_000, "--encoder-readout-steps"),
+                   default=d.encoder_readout_steps, help=f"readout steps (default {d.encoder_readout_steps})")
+    p.add_argument("--policy-hz", type=int, choices=POLICY_HZ, default=d.policy_hz,
+                   help="policy decisions per second: 1 = one 100-tick action chunk per decision (the paper's "
+                        f"System 2), 10 = 10 ticks (default {d.policy_hz})")
+    p.add_argument("--seeds", type=bounded_int(1, 20, "--seeds"), default=d.n_seeds,
+                   help=f"training seeds per point (default {d.n_seeds})")
+    p.add_argument("--phases", choices=PHASE_SOURCES, default=d.phases,
+                   help="phases of Phase-Uniform Sampling: the simulator's ground-truth sub-tasks (default), "
+                        "contact + action events, or the force-only Stage-1 segmentation")
     p.add_argument("--seed", type=bounded_int(0, 2**31 - 1, "--seed"), default=d.seed)
     p.add_argument("--positions", type=bounded_int(1, 1000, "--positions"), default=d.n_positions,
                    help=f"evaluation initial positions (default {d.n_positions})")
@@ -41,7 +62,7 @@ def _add_bench(sub) -> None:
     p.add_argument("--width", type=bounded_int(4, 2048, "--width"), default=d.width,
                    help=f"stand-in VLA width, a multiple of 4 (default {d.width})")
     p.add_argument("--max-steps", type=bounded_int(20, 1000, "--max-steps"), default=None,
-                   help="task time limit [policy steps] (default: the task's own)")
+                   help="task time limit [decisions] (default: the task's own at the policy rate)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="directory for stage2.json / stage2_success.png / stage2.md (the committed report: "
                         "--out reports)")
@@ -57,13 +78,18 @@ def _run_bench(args) -> int:
 
     cfg = BenchConfig(task=args.task, n_demos=args.demos, train_steps=args.steps, seed=args.seed,
                       checkpoint=args.checkpoint, n_positions=args.positions, n_trials=args.trials,
-                      width=args.width, max_steps=args.max_steps)
+                      width=args.width, max_steps=args.max_steps, n_seeds=args.seeds, policy_hz=args.policy_hz,
+                      phases=args.phases, encoder=args.encoder, encoder_demos=args.encoder_demos,
+                      encoder_stage1_steps=args.encoder_stage1_steps,
+                      encoder_readout_steps=args.encoder_readout_steps)
     report = run_bench(cfg, Path(args.out), overwrite=args.overwrite, quiet=args.quiet)
     if not args.quiet:
         for r in report["results"]:
-            if r["task"] == cfg.task:
+            if r["task"] == cfg.task and r.get("policy_hz") == cfg.policy_hz:
+                lo, hi = r["ci95_global"]
                 print(f"{r['task']:6s} {r['variant']:22s} steps {r['train_steps']:6d}  "
-                      f"global {100 * r['global_success']:5.1f} %  atomic {100 * r['atomic_success']:5.1f} %")
+                      f"global {100 * r['global_success']:5.1f} % [{100 * lo:.0f}, {100 * hi:.0f}]  "
+                      f"atomic {100 * r['atomic_success']:5.1f} %")
     print(f"wrote {Path(args.out) / 'stage2.json'}, stage2_success.png, stage2.md")
     return 0
 

@@ -1,10 +1,12 @@
-"""Closed-loop evaluation of a Stage-2 policy on a simulated task, and the scripted expert's ceiling.
+"""Closed-loop evaluation of a Stage-2 policy on a simulated task, and the scripted expert on the same episodes.
 
-Both use the same episodes: ``n_positions`` initial positions x ``n_trials`` trials (the paper's 10 x 5), with
-seeds disjoint from the demonstrations'.
+Episodes: ``n_positions`` initial positions x ``n_trials`` trials, with seeds disjoint from the demonstrations'
+and the same for every training seed and variant (paired comparisons; the intervals resample positions).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -17,35 +19,57 @@ def eval_seeds(n_positions: int, n_trials: int, seed: int) -> tuple[np.ndarray, 
     return init, trial
 
 
-def evaluate(task, encoder, policy, n_positions: int, n_trials: int, seed: int) -> tuple[float, float, dict]:
-    """Closed-loop rollouts: (global success, atomic success, outcome fractions), fractions in [0, 1].
+@dataclass(frozen=True)
+class Rollouts:
+    """Per episode: global (B,) bool, atomic (B,) float in [0, 1], position (B,) int initial-position index; and
+    the task's outcome fractions."""
 
-    The encoder steps once per force tick (O(1) per tick, as on the device); the policy decides every
-    ``ticks_per_step`` ticks from the camera feature, proprioception and the encoder's latest h_t.
-    """
+    global_ok: np.ndarray
+    atomic: np.ndarray
+    position: np.ndarray
+    outcomes: dict
+
+
+def evaluate(task, policy, source: str, encoder, n_positions: int, n_trials: int, seed: int) -> Rollouts:
+    """Closed-loop rollouts of `policy` whose z_tac token is filled from `source`: "encoder" (the frozen encoder
+    steps once per force tick, O(1) per tick as on the device, and the policy reads its latest h_t at each
+    decision), "true_state" (the simulator's ground truth), "none" (vision only). ``source="expert"`` runs the
+    scripted expert instead of `policy`. Each decision's action chunk runs ``ticks_per_step`` ticks."""
     vis, prop = task.reset(*eval_seeds(n_positions, n_trials, seed))
     B = n_positions * n_trials
-    state = encoder.init_state(B)
-    h = torch.zeros(B, encoder.feature_dim)
-    valid = torch.zeros(B, dtype=torch.bool)
-    policy.eval()
+    if source == "encoder":
+        state = encoder.init_state(B)
+        h = torch.zeros(B, encoder.feature_dim)
+        valid = torch.zeros(B, dtype=torch.bool)
+    elif source in ("true_state", "none", "expert"):
+        # vision only: the masked token still has the width the policy was built with (the encoder's)
+        h = torch.zeros(B, encoder.feature_dim if source == "none" else task.state_dim)
+        valid = torch.full((B,), source == "true_state")
+    else:
+        raise ValueError(f"source {source!r}")
+    if policy is not None:
+        policy.eval()
     with torch.no_grad():
         while not task.done.all():
-            logits = policy(torch.from_numpy(vis), torch.from_numpy(prop), h, valid)
-            force, vis, prop = task.step(logits.argmax(1).numpy())
-            ft = torch.from_numpy(force)
-            for k in range(ft.shape[1]):
-                h, state = encoder.step(ft[:, k:k + 1], state)
-            valid = torch.ones(B, dtype=torch.bool)
+            if source == "expert":
+                a = task.expert_action()
+            else:
+                if source == "true_state":
+                    h = torch.from_numpy(task.true_state())
+                a = policy(torch.from_numpy(vis), torch.from_numpy(prop), h, valid).argmax(1).numpy()
+            force, vis, prop = task.step(a)
+            if source == "encoder":
+                ft = torch.from_numpy(force)
+                for k in range(ft.shape[1]):
+                    h, state = encoder.step(ft[:, k:k + 1], state)
+                valid = torch.ones(B, dtype=torch.bool)
     glob, atomic = task.metrics()
-    return float(glob.mean()), float(atomic.mean()), task.outcomes()
+    return Rollouts(glob.astype(bool), atomic.astype(float), np.repeat(np.arange(n_positions), n_trials),
+                    task.outcomes())
 
 
 def expert_ceiling(task, n_positions: int, n_trials: int, seed: int) -> dict:
     """The scripted expert (true state) on the evaluation episodes: the best the metrics allow
     (fries: grasp misses and slips are physics, so atomic success stays below 1 even for it)."""
-    task.reset(*eval_seeds(n_positions, n_trials, seed))
-    while not task.done.all():
-        task.step(task.expert_action())
-    glob, atomic = task.metrics()
-    return {"global_success": float(glob.mean()), "atomic_success": float(atomic.mean())}
+    r = evaluate(task, None, "expert", None, n_positions, n_trials, seed)
+    return {"global_success": float(r.global_ok.mean()), "atomic_success": float(r.atomic.mean())}

@@ -1,8 +1,12 @@
 """``stage2.json``: the results of every task in one report, checked before a run and merged after it.
 
-Layout: ``{"episodes": int, "results": [row, ...], "runs": {task: meta}}`` with one row per (task, variant,
-train_steps): ``task``, ``variant``, ``train_steps``, ``global_success``, ``atomic_success`` (fractions in
-[0, 1]), ``train_loss_last100``, ``outcomes``. Running one task replaces only that task's rows and run entry.
+Layout: ``{"episodes": int, "results": [row, ...], "runs": {run key: meta}}`` with one row per (task, policy_hz,
+variant, train_steps): ``task``, ``variant``, ``train_steps`` (0 for the untrained scripted expert),
+``global_success``, ``atomic_success`` (fractions in [0, 1], means over training seeds x evaluation episodes),
+``seed`` (the run's base seed; the training seeds are ``training_seeds``), ``ci95_global`` / ``ci95_atomic``
+([lo, hi], ``stage2.statistics``), ``policy_hz``, ``per_seed_global``, ``train_loss_last100``, ``outcomes``.
+``episodes`` counts the evaluation episodes per training seed and point. Running one task at one policy rate
+replaces only those rows and that run entry (key ``task``, or ``task@10Hz`` for a rate other than 1 Hz).
 """
 
 from __future__ import annotations
@@ -27,7 +31,8 @@ def _check_row(path: Path, i: int, row) -> None:
         raise _field_error(path, f"results[{i}]", row, "an object")
     checks = (("task", lambda v: v in TASKS, f"one of {list(TASKS)}"),
               ("variant", lambda v: v in VARIANTS, f"one of {list(VARIANTS)}"),
-              ("train_steps", lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+              ("train_steps", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+               "a non-negative integer"),
               ("global_success", lambda v: isinstance(v, (int, float)) and 0 <= v <= 1, "a fraction in [0, 1]"),
               ("atomic_success", lambda v: isinstance(v, (int, float)) and 0 <= v <= 1, "a fraction in [0, 1]"))
     for key, ok, expected in checks:
@@ -63,11 +68,22 @@ def load_earlier_report(path: Path, episodes: int, overwrite: bool = False) -> d
     return {"episodes": episodes, "results": report["results"], "runs": report.get("runs", {})}
 
 
-def merge_rows(report: dict, task: str, rows: list[dict], meta: dict) -> dict:
-    """A new report: `report` without `task`'s rows and run, plus `rows` and `meta`, sorted by task, variant,
-    training steps."""
-    results = [r for r in report["results"] if r["task"] != task] + rows
-    results.sort(key=lambda r: (TASKS.index(r["task"]), VARIANTS.index(r["variant"]), r["train_steps"]))
-    runs = {k: v for k, v in report["runs"].items() if k != task}
-    runs[task] = meta
+def run_key(task: str, policy_hz: int) -> str:
+    """The ``runs`` key of a task at a policy rate: the task's name at 1 Hz, ``task@10Hz`` otherwise."""
+    return task if policy_hz == 1 else f"{task}@{policy_hz}Hz"
+
+
+def row_hz(row: dict) -> int:
+    """A row's policy rate (rows written before rates were recorded were all 10 Hz)."""
+    return int(row.get("policy_hz", 10))
+
+
+def merge_rows(report: dict, task: str, rows: list[dict], meta: dict, policy_hz: int = 1) -> dict:
+    """A new report: `report` without `task`'s rows and run at `policy_hz`, plus `rows` and `meta`, sorted by
+    task, policy rate, variant, training steps."""
+    results = [r for r in report["results"] if not (r["task"] == task and row_hz(r) == policy_hz)] + rows
+    results.sort(key=lambda r: (TASKS.index(r["task"]), row_hz(r), VARIANTS.index(r["variant"]), r["train_steps"]))
+    key = run_key(task, policy_hz)
+    runs = {k: v for k, v in report["runs"].items() if k != key}
+    runs[key] = meta
     return {"episodes": report["episodes"], "results": results, "runs": runs}

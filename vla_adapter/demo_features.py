@@ -32,7 +32,10 @@ def embed_demos(demos: ExpertDemos, encoder: torch.nn.Module) -> DemoFeatures:
     h_rows, ok_rows = [], []
     with torch.no_grad():
         for i in range(0, n, _BATCH):
-            feats = encoder(torch.from_numpy(np.ascontiguousarray(demos.force[i:i + _BATCH, :, None]))).numpy()
+            # causal: the streams after the batch's last decision tick change no h at a decision
+            last = int(max(demos.decision_ticks(j)[-1] for j in range(i, min(n, i + _BATCH)))) + 1
+            force = demos.force[i:i + _BATCH, :max(1, last), None]
+            feats = encoder(torch.from_numpy(np.ascontiguousarray(force))).numpy()
             for b in range(feats.shape[0]):
                 dec = demos.decision_ticks(i + b)
                 h = np.zeros((dec.size, feats.shape[-1]), np.float32)

@@ -1,0 +1,146 @@
+"""The frozen encoder of Stage 2 trained on the task simulator's own force: Stage 1 + readout on the streams of
+its expert demonstrations, and how well it reads the simulator's events.
+
+Why: an encoder trained on the data generator's press profiles reads the simulator's streams badly (its count
+head is far from perfect there) although the information is in h_t; 1-2 % errors per decision compound over an
+episode. So the simulator's demonstrations are the encoder's training data here (rather than the data generator
+made to match the simulator): Stage 1 (Ternary Temporal Discrimination on the force-only segmentation, no labels)
+and the readout (count + contact phase at every tick, the simulator's ground-truth labels) run through
+``tacmamba.training.train`` on pools built from those streams.
+
+Scores on held-out demonstrations (other seeds): the readout's count-head accuracy at every tick and at the
+policy's decision ticks, and a probe (a small MLP trained on h at the training demonstrations' decisions, tested
+on the held-out ones) -- what a policy could read from h_t at its decisions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from sim_tasks import record_expert_demos
+from sim_tasks.expert_demos import ExpertDemos
+from tacmamba.readout import N_PHASES
+from tacmamba.train_config import TrainConfig
+from tacmamba.training import train
+from tacmamba.window_sampling import Pool
+
+SHORT_TICKS = 1000      # the dense short windows of Stage 1 and the first readout steps
+SHORT_PER_DEMO = 4      # short windows cut from each demonstration
+N_COUNT = 8             # count classes of the readout (the last one meaning ">= 7")
+_BATCH = 16             # streams per encoder call when scoring
+
+
+def _segments(force: np.ndarray) -> np.ndarray:
+    from tactile_data.phase_segmentation import segment_index, segment_phases
+
+    return np.stack([segment_index(segment_phases(f)) for f in force])
+
+
+def sim_pools(demos: ExpertDemos, seed: int) -> tuple[Pool, Pool]:
+    """(short, long) training pools from the demonstrations' whole streams: long = every stream as recorded,
+    short = SHORT_PER_DEMO windows of SHORT_TICKS ticks per stream at seeded starts (counts relative to the
+    window's first tick: the encoder starts from rest there)."""
+    force, count, phase = demos.force, demos.tick_count, np.clip(demos.tick_phase, 0, N_PHASES - 1)
+    L = force.shape[1]
+    long = Pool(force[..., None].astype(np.float32), count.astype(np.int64), phase.astype(np.int64),
+                _segments(force))
+    rng = np.random.default_rng(seed + 55)
+    xs, cs, ps = [], [], []
+    for b in range(force.shape[0]):
+        end = min(L, int(demos.steps[b]) * demos.ticks_per_step + 200)   # mostly the active part
+        for _ in range(SHORT_PER_DEMO):
+            st = int(rng.integers(0, max(1, end - SHORT_TICKS)))
+            st = min(st, L - SHORT_TICKS)
+            base = count[b, st - 1] if st > 0 else 0
+            xs.append(force[b, st:st + SHORT_TICKS])
+            cs.append(count[b, st:st + SHORT_TICKS] - base)
+            ps.append(phase[b, st:st + SHORT_TICKS])
+    xs = np.stack(xs)
+    short = Pool(xs[..., None].astype(np.float32), np.stack(cs).astype(np.int64), np.stack(ps).astype(np.int64),
+                 _segments(xs))
+    return short, long
+
+
+def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int, seed: int):
+    """(frozen encoder, readout head, training log): Stage 1 + readout on `n_demos` expert demonstrations of
+    `task` (recording seed ``seed + 100``, disjoint from the policy's demonstrations and the evaluation)."""
+    demos = record_expert_demos(task, n_demos, seed + 100)
+    short, long = sim_pools(demos, seed)
+    L = demos.force.shape[1]
+    cfg = TrainConfig(task=task.name, window_ticks=max(500, L), short_window_ticks=SHORT_TICKS,
+                      n_short_episodes=len(short), n_train_episodes=len(long),
+                      stage1_steps=stage1_steps, stage2_steps=readout_steps,
+                      short_steps=int(round(0.7 * readout_steps)), n_count=N_COUNT, seed=seed,
+                      eval_ticks=max(500, min(L, 5000)))
+    res = train(cfg, progress=False, pools=(short, long))
+    enc = res.model.eval()
+    for p in enc.parameters():
+        p.requires_grad_(False)
+    return enc, res.readout.eval(), {"train_config": {"stage1_steps": stage1_steps, "readout_steps": readout_steps,
+                                                      "demos": n_demos, "short_windows": len(short),
+                                                      "long_window_ticks": L}}
+
+
+def _features(encoder, force: np.ndarray) -> torch.Tensor:
+    with torch.no_grad():
+        return torch.cat([encoder(torch.from_numpy(np.ascontiguousarray(force[i:i + _BATCH, :, None])))
+                          for i in range(0, force.shape[0], _BATCH)])
+
+
+def _decision_rows(demos: ExpertDemos) -> tuple[np.ndarray, np.ndarray]:
+    """(stream index, tick) of every decision after the first (the first sees no force)."""
+    b, t = [], []
+    for i in range(len(demos.steps)):
+        dec = demos.decision_ticks(i)[1:]
+        b.append(np.full(dec.size, i))
+        t.append(dec)
+    return np.concatenate(b), np.concatenate(t)
+
+
+def _probe_accuracy(h_tr, y_tr, h_te, y_te, seed: int) -> float:
+    torch.manual_seed(seed)
+    probe = torch.nn.Sequential(torch.nn.Linear(h_tr.shape[1], 64), torch.nn.GELU(), torch.nn.Linear(64, N_COUNT))
+    opt = torch.optim.Adam(probe.parameters(), lr=3e-3)
+    mu, sd = h_tr.mean(0), h_tr.std(0) + 1e-6
+    xtr, xte = (h_tr - mu) / sd, (h_te - mu) / sd
+    ytr = torch.from_numpy(y_tr)
+    for _ in range(400):
+        loss = torch.nn.functional.cross_entropy(probe(xtr), ytr)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        return float((probe(xte).argmax(1).numpy() == y_te).mean())
+
+
+def decision_counts(demos: ExpertDemos) -> np.ndarray:
+    """(N,) int64 ground-truth event count at the last tick before each decision (0 at a demonstration's first)."""
+    out = []
+    for i in range(len(demos.steps)):
+        dec = demos.decision_ticks(i)
+        out.append(np.where(dec >= 0, demos.tick_count[i, np.maximum(dec, 0)], 0))
+    return np.minimum(np.concatenate(out), N_COUNT - 1).astype(np.int64)
+
+
+def score_encoder(encoder, readout, task, train_features, n_heldout: int, seed: int) -> dict:
+    """Count-head accuracy on `n_heldout` held-out demonstrations' streams (every tick up to ``done``, and the
+    decision ticks) and a probe's per-decision accuracy, trained on `train_features` (the policy's embedded
+    demonstrations, ``vla_adapter.demo_features.DemoFeatures``) and tested on the held-out decisions."""
+    held = record_expert_demos(task, n_heldout, seed + 200)
+    feats = _features(encoder, held.force)
+    b, t = _decision_rows(held)
+    truth = np.minimum(held.tick_count, N_COUNT - 1)
+    out = {}
+    if readout is not None:
+        with torch.no_grad():
+            pred = readout(feats)[0].argmax(-1).numpy()
+        active = np.arange(held.force.shape[1])[None, :] < (held.steps * held.ticks_per_step)[:, None]
+        out["count_head_tick_accuracy"] = float((pred == truth)[active].mean())
+        out["count_head_decision_accuracy"] = float((pred[b, t] == truth[b, t]).mean())
+    ok = train_features.h_valid
+    y_tr = decision_counts(train_features.demos)[ok]
+    out["probe_decision_accuracy"] = _probe_accuracy(torch.from_numpy(train_features.h[ok]), y_tr, feats[b, t],
+                                                     truth[b, t], seed)
+    out["heldout_demos"] = n_heldout
+    return out
