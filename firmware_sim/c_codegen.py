@@ -58,6 +58,7 @@ LAYER_STRUCT = """typedef struct {
     const int32_t *silu_z_p; const int32_t *silu_z_o; const int32_t *gate;
     const int8_t *out_w; const int32_t *out_m; const int32_t *out_s;
     const tm_scan_el_t *scan_el; const int32_t *aq_max;     /* derived for the optimized scan (SCAN_EL_STRUCT) */
+    const int64_t *dt_bm;                                    /* derived: dt_proj.b * dt_proj.m (exact) */
 } tm_layer_t;
 """
 
@@ -157,9 +158,32 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
                      + 32768.0 * 127.0 * np.asarray(secs[f"L{li}.D.m"], np.float64).reshape(-1)
                      * 2.0 ** -np.asarray(secs[f"L{li}.D.s"], np.float64).reshape(-1) + 1.0)) < 2.0 ** 31
         for li in range(L))
+    dt_bm_ok = R * 127 * 32768 < 2 ** 31     # and every dt_proj.b * dt_proj.m below 2^62 (checked where emitted)
     conv_acc_32 = all(float(np.abs(np.asarray(secs[f"L{li}.conv.b"], np.float64)).max()) + K * 127 * 32768 < 2 ** 31
                       for li in range(L))
     acc_d_32 = D <= INT32_DOT_MAX_TERMS
+
+    def shifts_hi(*names: str, index: int | None = None) -> bool:
+        """Every shift of these sections (or their element `index`) in 33..62: requantisation from the high word."""
+        vals = []
+        for li in range(L):
+            for n in names:
+                a = np.asarray(secs[f"L{li}.{n}"]).reshape(-1)
+                vals.append(a if index is None else a[index:index + 1])
+        v = np.concatenate(vals)
+        return bool(v.min() >= 33 and v.max() <= 62)
+
+    def mid_ok(m, sh) -> bool:      # shift in 1..31 and the product of an int16 with M / 2^s below 2^31
+        return 1 <= int(sh) <= 31 and 32768.0 * float(m) * 2.0 ** -float(sh) < 2.0 ** 31 - 1
+
+    sig_s_1_31 = all(1 <= int(secs[f"L{li}.{n}"][1]) <= 31 for li in range(L) for n in ("silu_x.p", "silu_z.p"))
+    sp_32 = all(mid_ok(secs[f"L{li}.softplus"][0], secs[f"L{li}.softplus"][1])
+                and mid_ok(secs[f"L{li}.softplus"][2], secs[f"L{li}.softplus"][3]) for li in range(L))
+    req_hi = {"TM_IN_S_HI": shifts_hi("in_proj.s") and D <= INT32_DOT_MAX_TERMS,
+              "TM_XP_S_HI": shifts_hi("x_proj.s") and E <= INT32_DOT_MAX_TERMS,
+              "TM_OUT_S_HI": shifts_hi("out_proj.s") and E <= INT32_DOT_MAX_TERMS,
+              "TM_SILU_O_HI": shifts_hi("silu_x.o", "silu_z.o", index=1),
+              "TM_GATE_S_HI": shifts_hi("gate", index=1), "TM_D_S_HI": shifts_hi("D.s")}
     acc_e_32 = E <= INT32_DOT_MAX_TERMS
     n_out = C * D
     kernel_h = "\n".join([
@@ -181,6 +205,8 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
         f"#define TM_SIG_P_32 {int(sig_p_32)}",
         f"#define TM_SCAN_OPT_OK {int(scan_opt)}", f"#define TM_YACC_32 {int(yacc_32)}",
         f"#define TM_CONV_ACC_32 {int(conv_acc_32)}",
+        *[f"#define {k} {int(v)}" for k, v in req_hi.items()],
+        f"#define TM_SIG_S_1_31 {int(sig_s_1_31)}", f"#define TM_SP_32 {int(sp_32)}",
         f"typedef {'int32_t' if acc_d_32 else 'int64_t'} tm_acc_d;   /* dot products over d_model terms */",
         f"typedef {'int32_t' if acc_e_32 else 'int64_t'} tm_acc_e;   /* dot products over d_inner terms */",
         f"#define TM_ACC_D_32 {int(acc_d_32)}", f"#define TM_ACC_E_32 {int(acc_e_32)}",
@@ -210,6 +236,11 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
     parts.append(_exp2_diff_array(exp2_diff))
     for li in range(L):
         parts.append(_scan_tables(li, secs, E, N))
+        bm = [int(b) * int(m) for b, m in zip(np.asarray(secs[f"L{li}.dt_proj.b"]).reshape(-1),
+                                               np.asarray(secs[f"L{li}.dt_proj.m"]).reshape(-1))]
+        if not all(abs(v) < 2 ** 62 for v in bm):
+            dt_bm_ok = False
+        parts.append(_array(f"L{li}.dt_bm", np.array([v if abs(v) < 2 ** 62 else 0 for v in bm], np.int64)))
     parts.append(f"#define TM_NORM_F_EPS INT64_C({int(secs['norm_f.eps'].reshape(-1)[0])})")
     layer_inits = []
     for li in range(L):
@@ -221,7 +252,7 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
                 vals.append(f"INT64_C({v})" if fld == "norm_eps" else str(v))
             else:
                 vals.append(c_ident(sec))
-        vals += [f"TM_L{li}_SCAN_EL", f"TM_L{li}_AQ_MAX"]
+        vals += [f"TM_L{li}_SCAN_EL", f"TM_L{li}_AQ_MAX", f"TM_L{li}_DT_BM"]
         layer_inits.append("    {" + ", ".join(vals) + "}")
     parts.append("static const tm_layer_t TM_LAYERS[TM_L] = {\n" + ",\n".join(layer_inits) + "\n};")
     # One call per layer with its Delta*A shift (26 + sA - 24, spec 5.3 step 7) as a literal.
@@ -232,6 +263,7 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
             raise FirmwareSimError(f"L{li}.A.shift gives a Delta*A shift of {t_shift}, outside [0, 62]")
         calls.append(f"layer_step(&TM_LAYERS[{li}], (h), (conv)[{li}], (ssm)[{li}], {t_shift});")
     parts.append("#define TM_RUN_LAYERS(h, conv, ssm) do { " + " ".join(calls) + " } while (0)")
+    parts.append(f"#define TM_DT_BM_OK {int(dt_bm_ok)}")
     parts += ["", "#endif", ""]
     _write(out_dir / "fw_kernel.h", kernel_h)
     _write(out_dir / "fw_model_data.h", "\n".join(parts))

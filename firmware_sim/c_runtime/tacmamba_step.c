@@ -182,8 +182,30 @@ static inline i32 mulshift_small(i64 v, int s) {
     return (q >> 1) + (q & 1);
 }
 
+/* rshift_round(a m, s) for 1 <= s <= 31 when the result is known to fit int32 (codegen bounds |a| 2^15.. m / 2^s):
+ * the half is the SMLAL accumulator and only the low word of the shifted value is formed. */
+static inline i32 mulshift_mid(i32 a, i32 m, int s) {
+    const u64 t = (u64)smlal((i64)(1u << (s - 1)), a, m);
+    return (i32)(((u32)t >> s) | ((u32)(t >> 32) << (32 - s)));
+}
+
 /* 32 x 32 -> 64 product (one SMULL on ARMv7-M) when the operand is known to fit 32 bits. */
 static inline i64 mulshift32(i32 a, i32 m, int s) { return rshift_round(smull(a, m), s); }
+
+/* rshift_round(a m, s) for 33 <= s <= 62 (codegen's TM_*_S_HI flags say where every shift of a section lies there):
+ * floor(v / 2^(s-1)) is the high word shifted by s - 33, then one rounding step; |result| <= 2^30. */
+static inline i32 mulshift_hi(i32 a, i32 m, int s) {
+    const i32 q = (i32)((u64)smull(a, m) >> 32) >> (s - 33);
+    return (q >> 1) + (q & 1);
+}
+
+static inline int16_t sat16_32(i32 v) {
+#if defined(__ARM_FEATURE_SAT) && __ARM_FEATURE_SAT && !TM_KERNEL_REFERENCE
+    return (int16_t)__ssat(v, 16);
+#else
+    return (int16_t)(v > 32767 ? 32767 : (v < -32768 ? -32768 : v));
+#endif
+}
 
 static inline int16_t sat16(i64 v) {
     if ((u64)(v + 32768) < 65536u) return (int16_t)v;   /* the common, in-range case: one compare */
@@ -262,7 +284,11 @@ static i64 sigmoid_q15(i32 v, i32 mp, i32 sp) {
     /* Codegen checked 2^15 mp / 2^sp < 2^30 for every SiLU of the image: the table position p fits 32
      * bits (mulshift_small), and so does the interpolation, since a 1/16 step of the Q15 sigmoid table
      * differs by at most 2^9 and w < 2^16. The same integers as the 64-bit path below. */
+#if TM_SIG_S_1_31
+    const i32 p = mulshift_mid(v, mp, sp);
+#else
     const i32 p = mulshift_small(smull(v, mp), sp);
+#endif
     const i32 i = (p >> 16) + 256;
     if (i < 0) return 0;
     if (i >= 512) return 32768;
@@ -279,7 +305,11 @@ static i64 sigmoid_q15(i32 v, i32 mp, i32 sp) {
 
 static int16_t silu(i32 v, const i32 *p, const i32 *o) {
     /* |v| <= 2^15 and sigmoid <= 2^15: the product fits int32, so one 32x32 -> 64 multiply. */
+#if TM_SILU_O_HI
+    return sat16_32(mulshift_hi(v * (i32)sigmoid_q15(v, p[0], p[1]), o[0], o[1]));
+#else
     return sat16(mulshift32(v * (i32)sigmoid_q15(v, p[0], p[1]), o[0], o[1]));
+#endif
 }
 
 /* 2^-t in Q30 for t >= 0 in Q24. k >= 31 gives 0; below that t < 31 * 2^24 < 2^29, so the index
@@ -295,11 +325,20 @@ static inline i32 exp2neg_q30(i64 t) {
 /* softplus in Q26; the spec bounds the result to [0, 32) real, i.e. below 2^31. */
 static i32 softplus_q26(i32 v, const i32 *prm) {
     const i64 a = v < 0 ? -(i64)v : (i64)v;
+#if TM_SP_32
+    /* codegen: both shifts in 1..31 and 2^15 M / 2^s < 2^31 for both multipliers, so t and pos fit int32 */
+    const i64 e = exp2neg_q30(mulshift_mid((i32)a, prm[0], prm[1]));
+    const i64 j = e >> 22, w = (e >> 6) & 0xFFFF;
+    const i64 lv = j >= 256 ? (i64)TM_LUT_LOG1PX[256] : interp_i32(TM_LUT_LOG1PX, j, w);
+    const i64 lp = rshift_round(smull((i32)e, (i32)lv), 34);     /* e, lv <= 2^30 */
+    return (i32)lp + (v > 0 ? mulshift_mid(v, prm[2], prm[3]) : 0);
+#else
     const i64 e = exp2neg_q30(mulshift32((i32)a, prm[0], prm[1]));
     const i64 j = e >> 22, w = (e >> 6) & 0xFFFF;
     const i64 lv = j >= 256 ? (i64)TM_LUT_LOG1PX[256] : interp_i32(TM_LUT_LOG1PX, j, w);
     const i64 lp = rshift_round(smull((i32)e, (i32)lv), 34);     /* e, lv <= 2^30 */
     return (i32)(lp + (v > 0 ? mulshift32(v, prm[2], prm[3]) : 0));
+#endif
 }
 
 /* ------------------------------------------------------------------ int8 x int16 dot products
@@ -474,10 +513,23 @@ static inline i64 smlal_decay(i64 acc, i32 dA, i32 h) {
 /* One state element: new h (stored) and its y term. */
 static inline __attribute__((always_inline)) i32 scan_el(const tm_scan_el_t *el, i32 dA, i32 dx, i32 b, i32 cn,
                                                          int16_t *slot) {
-    const u32 sh = el->sh, bs = sh & 0xFFu, rbs = (sh >> 8) & 0xFFu;
+    const u32 sh = el->sh;
     const u64 v = (u64)smlal(el->c, dx * b, el->bm);                        /* p bm + c, p = dx B */
     const u32 lo = (u32)v, hi = (u32)(v >> 32);
+#if TM_DSP
+    /* register-specified shifts read the bottom byte of the shift register: sh's bytes are bs and 32 - bs */
+    u32 ilo, ihi;
+    __asm__("lsr %0, %2, %4\n\t"
+            "lsr %1, %4, #8\n\t"
+            "lsl %1, %3, %1\n\t"
+            "orr %0, %0, %1\n\t"
+            "asr %1, %3, %4"
+            : "=&r"(ilo), "=&r"(ihi) : "r"(lo), "r"(hi), "r"(sh));
+    const i64 in = (i64)(((u64)ihi << 32) | ilo);                                            /* in + 2^29 */
+#else
+    const u32 bs = sh & 0xFFu, rbs = (sh >> 8) & 0xFFu;
     const i64 in = (i64)(((u64)(u32)((i32)hi >> bs) << 32) | ((lo >> bs) | (hi << rbs)));   /* in + 2^29 */
+#endif
     const u64 t = (u64)smlal_decay(in, dA, *slot);
     const i32 r = (i32)(((u32)t >> 30) | ((u32)(t >> 32) << 2));
 #if TM_DSP
@@ -520,9 +572,19 @@ static inline __attribute__((always_inline)) tm_yacc_t scan_row(const tm_scan_el
         const i32 ds = delta * ((i32)1 << (32 - t_shift));
         if (smmulr(ds, aq_max) < ((i32)31 << 24)) {
             tm_yacc_t yacc = 0;
+#if TM_DSP
+            /* two passes on Armv7E-M: the row's decays first, then the state and y updates (fewer live registers
+             * per loop, no spills); on ARMv6-M the one-pass loop is shorter */
+            i32 dA[TM_N];
+#pragma GCC unroll 1
+            for (int n = 0; n < TM_N; n++) dA[n] = exp2_q30_small((u32)smmulr(ds, el[n].aq));
+#pragma GCC unroll 2
+            for (int n = 0; n < TM_N; n++) yacc += scan_el(&el[n], dA[n], dx, B[n], Cv[n], &hr[n]);
+#else
 #pragma GCC unroll 1
             for (int n = 0; n < TM_N; n++)
                 yacc += scan_el(&el[n], exp2_q30_small((u32)smmulr(ds, el[n].aq)), dx, B[n], Cv[n], &hr[n]);
+#endif
             return yacc;
         }
     }
@@ -555,7 +617,11 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         tm_acc_d acc = 0;
         for (int i = 0; i < TM_D; i++) acc += (i32)wr[i] * (i32)s_u[i];
 #endif
+#if TM_IN_S_HI
+        s_xz[o] = sat16_32(mulshift_hi(acc, P->in_m[o], P->in_s[o]));
+#else
         s_xz[o] = sat16(TM_MULSHIFT_ACC_D(acc, P->in_m[o], P->in_s[o]));
+#endif
     }
     /* 3. causal depthwise conv over [state, x], 4. SiLU */
     TM_STEP_MARK(TM_STEP_CONV);
@@ -583,7 +649,11 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
     for (int j = 0; j < TM_R + 2 * TM_N; j++) {
         const int8_t *wr = P->xp_w + j * TM_E;
         const tm_acc_e acc = dot_e(wr, s_xs);
+#if TM_XP_S_HI
+        s_dbc[j] = sat16_32(mulshift_hi(acc, P->xp_m[j], P->xp_s[j]));
+#else
         s_dbc[j] = sat16(TM_MULSHIFT_ACC_E(acc, P->xp_m[j], P->xp_s[j]));
+#endif
     }
     const int16_t *dr = s_dbc, *B = s_dbc + TM_R, *Cv = s_dbc + TM_R + TM_N;
     /* Steps X_PROJ_DELTA (its dt_proj half), SCAN and GATE are fused per inner channel e, so their markers
@@ -592,9 +662,18 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         /* 6. dt_proj + softplus -> Delta (Q26) */
         TM_STEP_MARK(TM_STEP_X_PROJ_DELTA);
         const int8_t *wr = P->dt_w + e * TM_R;
+#if TM_DT_BM_OK
+        /* (b + sum_r W dr) m = b m + (sum_r W dr) m: b m is the image-derived constant dt_bm (exact int64), the dot
+         * product fits int32 (codegen: R 127 2^15 < 2^31), so one 32 x 32 -> 64 multiply-add instead of 64 x 32. */
+        i32 dacc = 0;
+        for (int r = 0; r < TM_R; r++) dacc += (i32)wr[r] * (i32)dr[r];
+        const i32 delta = softplus_q26(sat16(rshift_round(smlal(P->dt_bm[e], dacc, P->dt_m[e]), P->dt_s[e])),
+                                       P->softplus);
+#else
         i64 acc = P->dt_b[e];
         for (int r = 0; r < TM_R; r++) acc += (i32)wr[r] * (i32)dr[r];
         const i32 delta = softplus_q26(sat16(mulshift(acc, P->dt_m[e], P->dt_s[e])), P->softplus);
+#endif
         /* 7. selective SSM row e, Eq. (2): h = exp(Delta A) h + (Delta x) B */
         TM_STEP_MARK(TM_STEP_SCAN);
         const i32 xs = s_xs[e];
@@ -634,10 +713,18 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         const i64 ysum = yacc;
 #endif
         /* 8. y = C h + D x, 9. gate with SiLU(z) */
+#if TM_D_S_HI
+        const int16_t y = sat16(ysum + mulshift_hi(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
+#else
         const int16_t y = sat16(ysum + mulshift32(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
+#endif
         TM_STEP_MARK(TM_STEP_GATE);
         const int16_t g = silu(s_xz[TM_E + e], P->silu_z_p, P->silu_z_o);
+#if TM_GATE_S_HI
+        s_yg[e] = sat16_32(mulshift_hi((i32)y * (i32)g, P->gate[0], P->gate[1]));
+#else
         s_yg[e] = sat16(mulshift32((i32)y * (i32)g, P->gate[0], P->gate[1]));
+#endif
     }
     /* 10. out_proj + residual */
     TM_STEP_MARK(TM_STEP_OUT_PROJ);
@@ -646,7 +733,11 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
 #endif
     for (int d = 0; d < TM_D; d++) {
         const tm_acc_e acc = dot_e(P->out_w + d * TM_E, s_yg);
+#if TM_OUT_S_HI
+        h[d] = sat16_32((i32)h[d] + mulshift_hi(acc, P->out_m[d], P->out_s[d]));
+#else
         h[d] = sat16((i64)h[d] + TM_MULSHIFT_ACC_E(acc, P->out_m[d], P->out_s[d]));
+#endif
     }
 }
 
