@@ -33,6 +33,38 @@
 
 #include "fw_kernel.h"
 #include "fw_model_data.h"
+#if TM_KERNEL_REFERENCE
+/* The reference kernel takes none of codegen's proven shortcuts: every requantisation through the general
+ * rshift_round, 64-bit accumulators where the spec writes int64. */
+#undef TM_Y_TERM_32
+#undef TM_BS_1_31
+#undef TM_YS_33_62
+#undef TM_SIG_P_32
+#undef TM_CONV_ACC_32
+#undef TM_IN_S_HI
+#undef TM_XP_S_HI
+#undef TM_OUT_S_HI
+#undef TM_SILU_O_HI
+#undef TM_GATE_S_HI
+#undef TM_D_S_HI
+#undef TM_SIG_S_1_31
+#undef TM_SP_32
+#undef TM_DT_BM_OK
+#define TM_Y_TERM_32 0
+#define TM_BS_1_31 0
+#define TM_YS_33_62 0
+#define TM_SIG_P_32 0
+#define TM_CONV_ACC_32 0
+#define TM_IN_S_HI 0
+#define TM_XP_S_HI 0
+#define TM_OUT_S_HI 0
+#define TM_SILU_O_HI 0
+#define TM_GATE_S_HI 0
+#define TM_D_S_HI 0
+#define TM_SIG_S_1_31 0
+#define TM_SP_32 0
+#define TM_DT_BM_OK 0
+#endif
 #if defined(__ARM_FEATURE_SAT) || defined(__ARM_FEATURE_SIMD32)
 #include <arm_acle.h>   /* __ssat, __sxtb16, __smlad intrinsics (Arm C Language Extensions) */
 #endif
@@ -192,6 +224,28 @@ static inline i32 mulshift_mid(i32 a, i32 m, int s) {
 /* 32 x 32 -> 64 product (one SMULL on ARMv7-M) when the operand is known to fit 32 bits. */
 static inline i64 mulshift32(i32 a, i32 m, int s) { return rshift_round(smull(a, m), s); }
 
+/* sat16(rshift_round(v, s)) for 1 <= s <= 62 without a 64-bit compare: the shifted value's two words, and a
+ * saturation when the high word is not the low word's sign extension. */
+static inline int16_t sat16_rshift_round(i64 v, int s) {
+    const u32 lo = (u32)v, hi = (u32)((u64)v >> 32);
+    i32 r;
+    if (s > 32) {
+        const i32 q = (i32)hi >> (s - 33);
+        r = (q >> 1) + (q & 1);
+    } else {
+        const int sh = s - 1;          /* 0..31: q = v >> sh in two words */
+        const u32 qlo = sh == 0 ? lo : (lo >> sh) | (hi << (32 - sh));
+        const i32 qhi = (i32)hi >> sh;
+        if (qhi != ((i32)qlo >> 31)) return (int16_t)(qhi < 0 ? -32768 : 32767);
+        r = ((i32)qlo >> 1) + (i32)(qlo & 1u);
+    }
+#if defined(__ARM_FEATURE_SAT) && __ARM_FEATURE_SAT && !TM_KERNEL_REFERENCE
+    return (int16_t)__ssat(r, 16);
+#else
+    return (int16_t)(r > 32767 ? 32767 : (r < -32768 ? -32768 : r));
+#endif
+}
+
 /* rshift_round(a m, s) for 33 <= s <= 62 (codegen's TM_*_S_HI flags say where every shift of a section lies there):
  * floor(v / 2^(s-1)) is the high word shifted by s - 33, then one rounding step; |result| <= 2^30. */
 static inline i32 mulshift_hi(i32 a, i32 m, int s) {
@@ -322,12 +376,41 @@ static inline i32 exp2neg_q30(i64 t) {
     return k == 0 ? m : (m + (1 << (k - 1))) >> k;
 }
 
+/* Exact shortcuts of the spec's primitives (see the optimized scan's notes below). */
+#if TM_DSP
+static inline i32 smmulr(i32 a, i32 b) {          /* rshift_round(a b, 32) */
+    i32 r;
+    __asm__("smmulr %0, %1, %2" : "=r"(r) : "r"(a), "r"(b));
+    return r;
+}
+static inline i32 smmlar(i32 acc, i32 a, i32 b) { /* acc + rshift_round(a b, 32) */
+    i32 r;
+    __asm__("smmlar %0, %1, %2, %3" : "=r"(r) : "r"(a), "r"(b), "r"(acc));
+    return r;
+}
+#else
+static inline i32 smmulr(i32 a, i32 b) { return (i32)((smull(a, b) + ((i64)1 << 31)) >> 32); }
+#endif
+
+/* 2^-t in Q30 for 0 <= t < 31 2^24 (Q24): exp2neg_q30 of the spec without its t >= 31 2^24 test. */
+static inline i32 exp2_q30_small(u32 t) {
+    const u32 j = (t >> 16) & 0xFFu, k = t >> 24;
+#if TM_DSP
+    const i32 m = smmlar(TM_LUT_EXP2[j], TM_EXP2_DIFF[j], (i32)((t & 0xFFFFu) << 7));
+#else
+    const i32 d = TM_EXP2_DIFF[j];
+    const i32 m = TM_LUT_EXP2[j] + ((d * (i32)((t >> 8) & 0xFFu) + ((d * (i32)(t & 0xFFu) + 0x8000) >> 8)) >> 8);
+#endif
+    return (m + ((1 << k) >> 1)) >> k;
+}
+
 /* softplus in Q26; the spec bounds the result to [0, 32) real, i.e. below 2^31. */
 static i32 softplus_q26(i32 v, const i32 *prm) {
     const i64 a = v < 0 ? -(i64)v : (i64)v;
 #if TM_SP_32
     /* codegen: both shifts in 1..31 and 2^15 M / 2^s < 2^31 for both multipliers, so t and pos fit int32 */
-    const i64 e = exp2neg_q30(mulshift_mid((i32)a, prm[0], prm[1]));
+    const i32 t = mulshift_mid((i32)a, prm[0], prm[1]);                 /* >= 0 */
+    const i64 e = t >= ((i32)31 << 24) ? 0 : exp2_q30_small((u32)t);
     const i64 j = e >> 22, w = (e >> 6) & 0xFFFF;
     const i64 lv = j >= 256 ? (i64)TM_LUT_LOG1PX[256] : interp_i32(TM_LUT_LOG1PX, j, w);
     const i64 lp = rshift_round(smull((i32)e, (i32)lv), 34);     /* e, lv <= 2^30 */
@@ -348,6 +431,9 @@ static i32 softplus_q26(i32 v, const i32 *prm) {
  * (used only where the sum is bounded below 2^31), so they return the same integer. */
 static inline i32 dot_plain(const int8_t *w, const int16_t *x, int n) {
     i32 acc = 0;
+#if !TM_KERNEL_REFERENCE
+#pragma GCC unroll 8
+#endif
     for (int i = 0; i < n; i++) acc += (i32)w[i] * (i32)x[i];
     return acc;
 }
@@ -389,12 +475,31 @@ static inline i32 dot_simd(const int8_t *w, const u32 *xp, const int16_t *x, int
 #endif
 
 /* ------------------------------------------------------------------ RMSNorm (spec section 4) */
+/* sat16(div_round(a, b)) for 1 <= b < 2^24 with 32-bit divisions only: a quotient >= 2^15 saturates, so after that
+ * test n = |a| + b/2 < 2^15 b < 2^39, and long division in base 2^8 (n >> 16, then two 8-bit digits) keeps every
+ * partial dividend below 256 b < 2^32. The same integer as the 64-bit division, without a libgcc call. */
+static inline int16_t div_round_sat16(i64 a, u32 b) {
+    const u64 n = (a < 0 ? (u64)0 - (u64)a : (u64)a) + (b >> 1);
+    if (n >= (u64)b << 15) return (int16_t)(a < 0 ? -32768 : 32767);
+    const u32 nt = (u32)(n >> 16);
+    const u32 q0 = nt / b;
+    u32 x = ((nt - q0 * b) << 8) | (u32)((n >> 8) & 0xFFu);
+    const u32 q1 = x / b;
+    x = ((x - q1 * b) << 8) | (u32)(n & 0xFFu);
+    const i32 q = (i32)((q0 << 16) | (q1 << 8) | (x / b));
+    return (int16_t)(a < 0 ? -q : q);
+}
+
 static void rmsnorm(const int16_t *h, const i32 *g, i64 eps, int16_t *out) {
     i64 ss = 0;
     for (int i = 0; i < TM_D; i++) ss += (i32)h[i] * (i32)h[i];
-    const i64 v = (SHL(ss, 16) + (TM_D >> 1)) / TM_D + eps;
+    const i64 v = (i64)(((u64)SHL(ss, 16) + (TM_D >> 1)) / TM_D) + eps;     /* ss >= 0 */
     const u32 r = isqrt64((u64)v);
-    for (int i = 0; i < TM_D; i++) out[i] = sat16(div_round((i64)h[i] * (i64)g[i], r));
+    if (!TM_KERNEL_REFERENCE && r < (1u << 24)) {
+        for (int i = 0; i < TM_D; i++) out[i] = div_round_sat16(smull(h[i], g[i]), r);
+    } else {
+        for (int i = 0; i < TM_D; i++) out[i] = sat16(div_round((i64)h[i] * (i64)g[i], r));
+    }
 }
 
 /* ------------------------------------------------------------------ streaming RevIN (5.1) */
@@ -454,33 +559,6 @@ static inline tm_acc_e dot_e(const int8_t *w, const int16_t *x) {
  *    |term| < 2^29 (TM_Y_TERM_32), so the +1 cannot overflow. */
 #define TM_SCAN_OPT (TM_SCAN_OPT_OK && !TM_KERNEL_REFERENCE)
 #if TM_SCAN_OPT
-#if TM_DSP
-static inline i32 smmulr(i32 a, i32 b) {          /* rshift_round(a b, 32) */
-    i32 r;
-    __asm__("smmulr %0, %1, %2" : "=r"(r) : "r"(a), "r"(b));
-    return r;
-}
-static inline i32 smmlar(i32 acc, i32 a, i32 b) { /* acc + rshift_round(a b, 32) */
-    i32 r;
-    __asm__("smmlar %0, %1, %2, %3" : "=r"(r) : "r"(a), "r"(b), "r"(acc));
-    return r;
-}
-#else
-static inline i32 smmulr(i32 a, i32 b) { return (i32)((smull(a, b) + ((i64)1 << 31)) >> 32); }
-#endif
-
-/* 2^-t in Q30 for 0 <= t < 31 2^24 (Q24): exp2neg_q30 of the spec without its t >= 31 2^24 test. */
-static inline i32 exp2_q30_small(u32 t) {
-    const u32 j = (t >> 16) & 0xFFu, k = t >> 24;
-#if TM_DSP
-    const i32 m = smmlar(TM_LUT_EXP2[j], TM_EXP2_DIFF[j], (i32)((t & 0xFFFFu) << 7));
-#else
-    const i32 d = TM_EXP2_DIFF[j];
-    const i32 m = TM_LUT_EXP2[j] + ((d * (i32)((t >> 8) & 0xFFu) + ((d * (i32)(t & 0xFFu) + 0x8000) >> 8)) >> 8);
-#endif
-    return (m + ((1 << k) >> 1)) >> k;
-}
-
 /* acc + dA h for the decay dA in [0, 2^30] and the int16 state h. ARMv6-M: dA = aH 2^15 + aL (aL < 2^15) gives two
  * 16 x 16 products, |h aH| <= 2^30 and |h aL| < 2^30, added at their offsets with carry (12 instructions, no
  * general 32 x 32 -> 64 product). Elsewhere one SMLAL or the 64-bit multiply-add. */
@@ -627,7 +705,11 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
     TM_STEP_MARK(TM_STEP_CONV);
     for (int e = 0; e < TM_E; e++) {
         const int8_t *wr = P->conv_w + e * TM_K;
+#if TM_CONV_ACC_32
+        i32 acc = (i32)P->conv_b[e];
+#else
         i64 acc = P->conv_b[e];
+#endif
         for (int k = 0; k < TM_K - 1; k++) acc += (i32)wr[k] * (i32)conv[e][k];
         acc += (i32)wr[TM_K - 1] * (i32)s_xz[e];
         for (int k = 0; k + 1 < TM_K - 1; k++) conv[e][k] = conv[e][k + 1];
@@ -636,7 +718,7 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
 #endif
 #if TM_CONV_ACC_32
         /* codegen checked |conv.b| + K 127 2^15 < 2^31: the sum fits int32, one 32 x 32 -> 64 product */
-        s_xs[e] = silu(sat16(mulshift32((i32)acc, P->conv_m[e], P->conv_s[e])), P->silu_x_p, P->silu_x_o);
+        s_xs[e] = silu(sat16_rshift_round(smull(acc, P->conv_m[e]), P->conv_s[e]), P->silu_x_p, P->silu_x_o);
 #else
         s_xs[e] = silu(sat16(mulshift(acc, P->conv_m[e], P->conv_s[e])), P->silu_x_p, P->silu_x_o);
 #endif
@@ -667,7 +749,7 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
          * product fits int32 (codegen: R 127 2^15 < 2^31), so one 32 x 32 -> 64 multiply-add instead of 64 x 32. */
         i32 dacc = 0;
         for (int r = 0; r < TM_R; r++) dacc += (i32)wr[r] * (i32)dr[r];
-        const i32 delta = softplus_q26(sat16(rshift_round(smlal(P->dt_bm[e], dacc, P->dt_m[e]), P->dt_s[e])),
+        const i32 delta = softplus_q26(sat16_rshift_round(smlal(P->dt_bm[e], dacc, P->dt_m[e]), P->dt_s[e]),
                                        P->softplus);
 #else
         i64 acc = P->dt_b[e];
@@ -678,7 +760,11 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         TM_STEP_MARK(TM_STEP_SCAN);
         const i32 xs = s_xs[e];
         /* (delta xs) dx.m = delta (xs dx.m): the same product, and |xs dx.m| < 2^15 2^15 fits int32 (M15). */
-        const i32 dx = sat16(rshift_round(smull(delta, xs * P->dx_m[e]), P->dx_s[e]));
+#if TM_KERNEL_REFERENCE
+        const i32 dx = sat16(mulshift((i64)delta * xs, P->dx_m[e], P->dx_s[e]));
+#else
+        const i32 dx = sat16_rshift_round(smull(delta, xs * P->dx_m[e]), P->dx_s[e]);
+#endif
 #if TM_SCAN_OPT
         const i64 ysum = scan_row(P->scan_el + e * TM_N, P->aq_max[e], delta, t_shift, dx, B, Cv, ssm[e]);
 #else
@@ -713,7 +799,10 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         const i64 ysum = yacc;
 #endif
         /* 8. y = C h + D x, 9. gate with SiLU(z) */
-#if TM_D_S_HI
+#if TM_D_S_HI && TM_SCAN_OPT && TM_YACC_32
+        /* codegen's TM_YACC_32 bound covers the row's y terms and the D term: the sum fits int32 */
+        const int16_t y = sat16_32((i32)ysum + mulshift_hi(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
+#elif TM_D_S_HI
         const int16_t y = sat16(ysum + mulshift_hi(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
 #else
         const int16_t y = sat16(ysum + mulshift32(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
