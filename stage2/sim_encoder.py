@@ -41,8 +41,11 @@ def sim_pools(demos: ExpertDemos, seed: int) -> tuple[Pool, Pool]:
     """(short, long) training pools from the demonstrations' whole streams: long = every stream as recorded,
     short = SHORT_PER_DEMO windows of SHORT_TICKS ticks per stream at seeded starts (counts relative to the
     window's first tick: the encoder starts from rest there)."""
-    force, count, phase = demos.force, demos.tick_count, np.clip(demos.tick_phase, 0, N_PHASES - 1)
-    L = force.shape[1]
+    # the streams rest after ``done``: the long windows end a second after the longest demonstration's last decision
+    L = min(demos.force.shape[1], int(demos.steps.max()) * demos.ticks_per_step + 100)
+    L = max(L, SHORT_TICKS)
+    force, count = demos.force[:, :L], demos.tick_count[:, :L]
+    phase = np.clip(demos.tick_phase[:, :L], 0, N_PHASES - 1)
     long = Pool(force[..., None].astype(np.float32), count.astype(np.int64), phase.astype(np.int64),
                 _segments(force))
     rng = np.random.default_rng(seed + 55)
@@ -67,7 +70,7 @@ def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int,
     `task` (recording seed ``seed + 100``, disjoint from the policy's demonstrations and the evaluation)."""
     demos = record_expert_demos(task, n_demos, seed + 100)
     short, long = sim_pools(demos, seed)
-    L = demos.force.shape[1]
+    L = long.force.shape[1]
     cfg = TrainConfig(task=task.name, window_ticks=max(500, L), short_window_ticks=SHORT_TICKS,
                       n_short_episodes=len(short), n_train_episodes=len(long),
                       stage1_steps=stage1_steps, stage2_steps=readout_steps,

@@ -1,0 +1,38 @@
+"""The encoder trained on the simulator's own force: pools built from the demonstrations' streams and labels, a
+tiny training run through tacmamba's training functions, and the scores on held-out demonstrations."""
+
+import numpy as np
+import pytest
+
+from sim_tasks import make_task, record_expert_demos
+from stage2.sim_encoder import SHORT_TICKS, decision_counts, score_encoder, sim_pools, train_sim_encoder
+
+
+def test_pools_carry_the_simulators_labels():
+    task = make_task("button", max_steps=25, policy_hz=1)
+    d = record_expert_demos(task, 4, seed=0)
+    short, long = sim_pools(d, seed=0)
+    assert long.force.shape[0] == 4 and long.force.shape[1] <= d.force.shape[1]
+    assert short.force.shape == (16, SHORT_TICKS, 1)
+    # counts within a short window start from what the window itself shows (never negative, at most 3 clicks)
+    assert short.count.min() == 0 and short.count.max() <= 3
+    np.testing.assert_array_equal(long.count[:, -1], np.minimum(d.tick_count[:, -1], 7))
+    counts = decision_counts(d)
+    assert counts.shape == (int(d.steps.sum()),) and counts[0] == 0 and counts.max() == 3
+
+
+@pytest.mark.slow
+def test_tiny_training_and_scores():
+    import torch
+
+    from vla_adapter.demo_features import embed_demos
+
+    torch.set_num_threads(1)
+    task = make_task("button", max_steps=25, policy_hz=1)
+    enc, head, info = train_sim_encoder(task, 8, 1, 2, seed=0)
+    assert not any(p.requires_grad for p in enc.parameters())
+    feats = embed_demos(record_expert_demos(task, 6, seed=0), enc)
+    sc = score_encoder(enc, head, task, feats, 4, seed=0)
+    for k in ("count_head_tick_accuracy", "count_head_decision_accuracy", "probe_decision_accuracy"):
+        assert 0 <= sc[k] <= 1
+    assert info["train_config"]["readout_steps"] == 2
