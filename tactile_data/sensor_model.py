@@ -1,8 +1,9 @@
 """Fingertip force sensor model: true contact force [N] -> what the 100 Hz ADC reports [N].
 
 Chain (in this order, as in a strain-gauge / piezoresistive front end): gain error, offset, slow
-offset drift (random walk), white noise, 1/f (pink) noise, saturation at the full-scale range, ADC
-quantisation, and occasional dropouts where the driver repeats the last good reading.
+offset drift (random walk plus a linear thermal slope of random sign), white noise, 1/f (pink) noise,
+saturation at the full-scale range, ADC quantisation, and occasional dropouts where the driver repeats the last
+good reading.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ class SensorConfig:
     gain_rel_std: float = 0.03            # per-episode gain error, relative std (1 +- 3 %)
     offset_N_max: float = 0.05            # per-episode offset, uniform in [-max, max] N
     drift_N_per_sqrt_s: float = 0.002     # random-walk offset drift [N / sqrt(s)]
+    drift_N_per_s: float = 0.0            # linear thermal drift, slope magnitude [N/s] (sign drawn per episode)
     white_noise_N: float = 0.008          # white noise std [N]
     pink_noise_N: float = 0.004           # 1/f noise std [N]
     range_N: float = 20.0                 # full scale: readings saturate at [-range/10, range]
@@ -30,7 +32,8 @@ class SensorConfig:
     sample_rate_hz: float = 100.0
 
     def __post_init__(self):
-        nonneg = ("gain_rel_std", "offset_N_max", "drift_N_per_sqrt_s", "white_noise_N", "pink_noise_N")
+        nonneg = ("gain_rel_std", "offset_N_max", "drift_N_per_sqrt_s", "drift_N_per_s", "white_noise_N",
+                  "pink_noise_N")
         for name in nonneg:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
@@ -57,7 +60,7 @@ class SensorConfig:
         if not np.isfinite(scale) or scale < 0:
             raise TactileDataError(f"noise scale={scale!r} must be finite and >= 0")
         return replace(self, white_noise_N=self.white_noise_N * scale, pink_noise_N=self.pink_noise_N * scale,
-                       drift_N_per_sqrt_s=self.drift_N_per_sqrt_s * scale)
+                       drift_N_per_sqrt_s=self.drift_N_per_sqrt_s * scale, drift_N_per_s=self.drift_N_per_s * scale)
 
 
 def pink_noise(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -82,6 +85,8 @@ def apply_sensor(force_N: np.ndarray, cfg: SensorConfig,
     offset = rng.uniform(-cfg.offset_N_max, cfg.offset_N_max)
     dt = 1.0 / cfg.sample_rate_hz
     drift = np.cumsum(rng.standard_normal(n)) * cfg.drift_N_per_sqrt_s * np.sqrt(dt)
+    if cfg.drift_N_per_s > 0:   # drawn only when set, so the default chain's random stream is unchanged
+        drift = drift + cfg.drift_N_per_s * rng.choice([-1.0, 1.0]) * np.arange(n) * dt
     y = gain * f + offset + drift
     y = y + cfg.white_noise_N * rng.standard_normal(n) + cfg.pink_noise_N * pink_noise(n, rng)
     y = np.clip(y, -0.1 * cfg.range_N, cfg.range_N)

@@ -2,9 +2,13 @@
 
 Each episode is a long idle stream with a few sparse contact events (transient samples < 5 %):
 
-* ``button`` - sequential button pressing. Presses use a real tactile switch curve
-  (:mod:`tactile_data.click_model`): normal presses click; failed presses stop above the bump (no
-  click); overshoots drive far into bottom-out; double presses click twice in quick succession.
+* ``button`` - sequential button pressing on real switch curves. By default (``button_presses="diverse"``,
+  :mod:`tactile_data.button_presses`) each episode has one tactile and one linear switch and every press draws
+  its own dynamics over wide ranges: tactile presses click once; failed presses stop above the bump (no click);
+  overshoots drive into bottom-out; double presses click twice in quick succession; linear presses never
+  click; the release passes the bump in reverse (no click); the sensor's noise, drift and full scale are drawn
+  per episode. ``button_presses="narrow"`` is the earlier process: tactile switches only, constant-speed
+  presses at 15-35 mm/s, one sensor (:mod:`tactile_data.click_model`).
 * ``fries`` - french-fry pick-and-place into an opaque box: grasp onset (Hertz-like ramp), hold under
   load while transporting (creep, lift transient, arm vibration), ramped release into the box. Failure
   modes: grasping air (no force at all) and drops (abrupt slip to zero during transport).
@@ -23,12 +27,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .button_presses import ButtonPressRanges, button_stroke, episode_sensor
 from .click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING, press_profile
 from .errors import TactileDataError
 from .sensor_model import SensorConfig, apply_sensor
 from .switch_curves import SwitchCurve, click_curves
+from .switch_splits import labelled_curves
 
 TASKS = ("button", "fries", "cloth")
+BUTTON_PRESSES = ("diverse", "narrow")
 MAX_EPISODE_TICKS = 1_000_000   # one generated episode: 10 000 s of the 100 Hz stream
 STATE_NAMES = ("seeking", "in_contact", "done")
 
@@ -43,10 +50,15 @@ class GeneratorConfig:
     attempts_per_5000: tuple[int, int] = (2, 5)   # attempts per 5000 ticks, uniform inclusive range
     min_gap_ticks: int = 40                        # idle ticks between two events (>= 0.4 s)
     sensor: SensorConfig = field(default_factory=SensorConfig)
+    button_presses: str = "diverse"                # the button press process, one of BUTTON_PRESSES
+    button_ranges: ButtonPressRanges = field(default_factory=ButtonPressRanges)   # of the diverse process
 
     def __post_init__(self):
         if self.task not in TASKS:
             raise TactileDataError(f"GeneratorConfig.task={self.task!r} must be one of {TASKS}")
+        if self.button_presses not in BUTTON_PRESSES:
+            raise TactileDataError(f"GeneratorConfig.button_presses={self.button_presses!r} must be one of "
+                                   f"{BUTTON_PRESSES}")
         if not 500 <= int(self.length_ticks) <= MAX_EPISODE_TICKS:
             raise TactileDataError(f"GeneratorConfig.length_ticks={self.length_ticks!r}: expected ticks in "
                                    f"[500, {MAX_EPISODE_TICKS}] (MAX_EPISODE_TICKS)")
@@ -142,6 +154,39 @@ def _button_event(rng: np.random.Generator, curves: list[SwitchCurve], curve: Sw
                  event_ticks=ticks, info={"switch": curve.slug, "force_scale": scale})
 
 
+def _diverse_button_event(rng: np.random.Generator, ranges: ButtonPressRanges, tactile: SwitchCurve | None,
+                          linear: SwitchCurve | None) -> Event:
+    """One attempt of the diverse process on the episode's tactile or linear switch (one of them may be None)."""
+    use_linear = linear is not None and (tactile is None or rng.random() < ranges.linear_fraction)
+    curve = linear if use_linear else tactile
+    failed = not use_linear and rng.random() < ranges.failed_fraction
+    double = not failed and rng.random() < ranges.double_fraction
+    strokes = [button_stroke(rng, ranges, curve, failed) for _ in range(2 if double else 1)]
+    forces, phases, ticks, offset = [], [], [], 0
+    for k, st in enumerate(strokes):
+        if k:
+            gap = int(round(rng.uniform(*ranges.double_gap_ticks)))
+            forces.append(np.zeros(gap))
+            phases.append(np.zeros(gap, np.int64))
+            offset += gap
+        forces.append(st.force_N)
+        phases.append(st.phase)
+        if st.click_tick is not None:
+            ticks.append(offset + st.click_tick)
+        offset += st.force_N.size
+    force = np.concatenate(forces)
+    if use_linear:
+        kind = "linear"
+    elif double:
+        kind = "double"
+    elif failed or not ticks:   # a drawn peak below this switch's scaled bump force does not click either
+        kind = "failed"
+    else:   # drove well past the switch's travel into the fingertip pad
+        kind = "overshoot" if strokes[0].depth_mm > curve.travel_mm + 0.15 else "normal"
+    return Event(kind=kind, force_N=force, phase=np.concatenate(phases), event_ticks=ticks,
+                 info={"switch": curve.slug, "linear": bool(use_linear)})
+
+
 # ----------------------------------------------------------------------------- fries / cloth
 
 def _ramp(n: int, power: float, up: bool) -> np.ndarray:
@@ -223,10 +268,20 @@ def generate_episode(cfg: GeneratorConfig, rng: np.random.Generator,
     lo, hi = cfg.attempts_per_5000
     scale = L / 5000.0
     n_att = int(rng.integers(max(1, round(lo * scale)), max(1, round(hi * scale)) + 1))
-    if cfg.task == "button":
+    sensor = cfg.sensor
+    if cfg.task == "button" and cfg.button_presses == "narrow":
         curves = curves if curves is not None else click_curves()
         curve = curves[int(rng.integers(len(curves)))]   # one button type per episode
         events = [_button_event(rng, curves, curve) for _ in range(n_att)]
+    elif cfg.task == "button":
+        tactile, linear = labelled_curves(curves)
+        if not tactile and not linear:
+            raise TactileDataError("generate_episode: no tactile or linear switch curve among the curves given")
+        # one tactile and one linear button per episode, as on a panel a finger works through
+        tac = tactile[int(rng.integers(len(tactile)))] if tactile else None
+        lin = linear[int(rng.integers(len(linear)))] if linear else None
+        events = [_diverse_button_event(rng, cfg.button_ranges, tac, lin) for _ in range(n_att)]
+        sensor = episode_sensor(rng, cfg.button_ranges, cfg.sensor)
     else:
         events = [_grip_event(rng, cfg.task) for _ in range(n_att)]
     starts = _layout(rng, [e.force_N.size for e in events], L, int(cfg.min_gap_ticks))
@@ -245,7 +300,7 @@ def generate_episode(cfg: GeneratorConfig, rng: np.random.Generator,
     n_success = int(count[-1])
     target = int(rng.integers(max(1, n_success - 1), n_success + 2)) if n_success else 1
     state = np.where(phase != PHASE_FREE, 1, np.where(count >= target, 2, 0)).astype(np.int64)
-    meas, stale = apply_sensor(true_f, cfg.sensor, rng)
+    meas, stale = apply_sensor(true_f, sensor, rng)
     return Episode(task=cfg.task, force_N=meas, true_force_N=true_f.astype(np.float32),
                    labels={"label_phase": phase, "label_count": count, "label_state": state},
                    events=list(zip(starts, events)), target_count=target, stale=stale,
@@ -257,7 +312,7 @@ def generate_batch(cfg: GeneratorConfig, n: int, seed: int) -> tuple[np.ndarray,
     if int(n) < 1:
         raise TactileDataError(f"generate_batch: n={n!r} must be >= 1")
     rng = np.random.default_rng(seed)
-    curves = click_curves() if cfg.task == "button" else None
+    curves = click_curves() if cfg.task == "button" and cfg.button_presses == "narrow" else None
     eps = [generate_episode(cfg, rng, curves) for _ in range(int(n))]
     x = np.stack([e.force_N for e in eps])[..., None]
     labels = {k: np.stack([e.labels[k] for e in eps]) for k in eps[0].labels}
