@@ -401,7 +401,11 @@ static inline i32 exp2_q30_small(u32 t) {
     const i32 d = TM_EXP2_DIFF[j];
     const i32 m = TM_LUT_EXP2[j] + ((d * (i32)((t >> 8) & 0xFFu) + ((d * (i32)(t & 0xFFu) + 0x8000) >> 8)) >> 8);
 #endif
-    return (m + ((1 << k) >> 1)) >> k;
+#if TM_DSP
+    return (m + ((1 << k) >> 1)) >> k;              /* branch-free: shorter on the M4 */
+#else
+    return k == 0 ? m : (m + (1 << (k - 1))) >> k;  /* the slow modes have k = 0: shorter on ARMv6-M */
+#endif
 }
 
 /* softplus in Q26; the spec bounds the result to [0, 32) real, i.e. below 2^31. */
@@ -469,6 +473,30 @@ static inline i32 dot_simd(const int8_t *w, const u32 *xp, const int16_t *x, int
     }
     for (int i = n4; i < n; i++) acc += (i32)w[i] * (i32)x[i];
     return acc;
+}
+
+/* Two weight rows against one permuted input: the input pairs are loaded once for both (CMSIS-NN's two-row
+ * kernel). The same sums as dot_simd row by row. */
+static inline void dot_simd2(const int8_t *w0, const int8_t *w1, const u32 *xp, const int16_t *x, int n, i32 *a0,
+                             i32 *a1) {
+    i32 acc0 = 0, acc1 = 0;
+    const int n4 = n & ~3;
+    for (int i = 0; i < n4; i += 4) {
+        u32 v0, v1;
+        __builtin_memcpy(&v0, w0 + i, 4);
+        __builtin_memcpy(&v1, w1 + i, 4);
+        const u32 x02 = xp[i / 2], x13 = xp[i / 2 + 1];
+        acc0 = __smlad(__sxtb16(v0), x02, acc0);
+        acc1 = __smlad(__sxtb16(v1), x02, acc1);
+        acc0 = __smlad(sxtb16_ror8(v0), x13, acc0);
+        acc1 = __smlad(sxtb16_ror8(v1), x13, acc1);
+    }
+    for (int i = n4; i < n; i++) {
+        acc0 += (i32)w0[i] * (i32)x[i];
+        acc1 += (i32)w1[i] * (i32)x[i];
+    }
+    *a0 = acc0;
+    *a1 = acc1;
 }
 #else
 #define TM_HAVE_SIMD 0
@@ -685,6 +713,14 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
 #if TM_HAVE_SIMD && TM_ACC_D_32
     permute_pairs(s_u, s_perm, TM_D);
 #endif
+#if TM_HAVE_SIMD && TM_ACC_D_32 && TM_IN_S_HI
+    for (int o = 0; o < 2 * TM_E; o += 2) {      /* 2 E rows: always even */
+        i32 a0, a1;
+        dot_simd2(P->in_w + o * TM_D, P->in_w + (o + 1) * TM_D, s_perm, s_u, TM_D, &a0, &a1);
+        s_xz[o] = sat16_32(mulshift_hi(a0, P->in_m[o], P->in_s[o]));
+        s_xz[o + 1] = sat16_32(mulshift_hi(a1, P->in_m[o + 1], P->in_s[o + 1]));
+    }
+#else
     for (int o = 0; o < 2 * TM_E; o++) {
         const int8_t *wr = P->in_w + o * TM_D;
 #if TM_HAVE_SIMD && TM_ACC_D_32
@@ -701,6 +737,7 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         s_xz[o] = sat16(TM_MULSHIFT_ACC_D(acc, P->in_m[o], P->in_s[o]));
 #endif
     }
+#endif
     /* 3. causal depthwise conv over [state, x], 4. SiLU */
     TM_STEP_MARK(TM_STEP_CONV);
     for (int e = 0; e < TM_E; e++) {
@@ -820,7 +857,16 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
 #if TM_HAVE_SIMD && TM_ACC_E_32
     permute_pairs(s_yg, s_perm, TM_E);
 #endif
-    for (int d = 0; d < TM_D; d++) {
+    int d0 = 0;
+#if TM_HAVE_SIMD && TM_ACC_E_32 && TM_OUT_S_HI
+    for (; d0 + 1 < TM_D; d0 += 2) {
+        i32 a0, a1;
+        dot_simd2(P->out_w + d0 * TM_E, P->out_w + (d0 + 1) * TM_E, s_perm, s_yg, TM_E, &a0, &a1);
+        h[d0] = sat16_32((i32)h[d0] + mulshift_hi(a0, P->out_m[d0], P->out_s[d0]));
+        h[d0 + 1] = sat16_32((i32)h[d0 + 1] + mulshift_hi(a1, P->out_m[d0 + 1], P->out_s[d0 + 1]));
+    }
+#endif
+    for (int d = d0; d < TM_D; d++) {
         const tm_acc_e acc = dot_e(P->out_w + d * TM_E, s_yg);
 #if TM_OUT_S_HI
         h[d] = sat16_32((i32)h[d] + mulshift_hi(acc, P->out_m[d], P->out_s[d]));
