@@ -37,10 +37,14 @@ def _targets(task: str, hz: int, rows: list[dict], meta: dict) -> list[str]:
     eff = meta.get("sample_efficiency") or {}
     if eff:
         ci = eff.get("ci95") or [None, None]
-        out.append(f"sample efficiency (steps to 80 % global, uniform / phase-uniform): {_num(eff.get('ratio'))} "
-                   f"(95 % interval {_num(ci[0])} .. {_num(ci[1])}; uniform "
-                   f"{'reaches' if eff.get('reached_uniform') else 'does not reach'} 80 %, phase-uniform "
-                   f"{'reaches' if eff.get('reached_phase_uniform') else 'does not reach'}); paper: about 2.5")
+        text = (f"sample efficiency (steps to 80 % global, uniform / phase-uniform): {_num(eff.get('ratio'))} "
+                f"(95 % interval {_num(ci[0])} .. {_num(ci[1])}; uniform "
+                f"{'reaches' if eff.get('reached_uniform') else 'does not reach'} 80 %, phase-uniform "
+                f"{'reaches' if eff.get('reached_phase_uniform') else 'does not reach'})")
+        if eff.get("reached_phase_uniform") and not eff.get("reached_uniform") and last:
+            text += (f"; uniform does not reach 80 % within {last} steps, so the ratio is > "
+                     f"{last / eff['steps_phase_uniform']:.2f}")
+        out.append(text + "; paper: about 2.5")
     vis = sorted((r for r in rows if r["variant"] == "vision_only"), key=lambda r: r["train_steps"])
     if vis:
         peak = max(vis, key=lambda r: r["global_success"])
@@ -78,7 +82,8 @@ def render_markdown(report: dict) -> str:
         if meta.get("wall_s") is not None:
             la0, la1 = meta.get("loadavg_start", [None]), meta.get("loadavg_end", [None])
             lines.append(f"- wall {meta['wall_s'] / 60:.1f} min (encoder {meta.get('encoder_wall_s', 0) / 60:.1f} "
-                         f"min); 1-min load average at start {la0[0]}, at end {la1[0]} (shared 2-core machine)")
+                         f"min); 1-min load average at start {la0[0]:.1f}, at end {la1[0]:.1f} (shared 2-core "
+                         f"machine); a full bench within 30 min: {'met' if meta['wall_s'] <= 1800 else 'MISSED'}")
         lines.append(f"- encoder: {meta.get('encoder')}")
         sc = meta.get("encoder_scores") or {}
         if sc:
