@@ -13,6 +13,12 @@ column or key makes one labelled) is brought onto the encoder's 100 Hz tick grid
 * a held-out split *by episode*: a fraction of the labelled recordings is never trained on (neither stage) and
   scores the run (per-tick count accuracy over their valid ticks).
 
+A user's recordings are sparse (a few presses per minute), while the readout learns counting best from dense
+windows (the generated recipe's short windows hold 3-6 presses per 1000 ticks). The short readout windows are
+therefore spliced from the labelled recordings' contacts (:func:`splice_pool`): pieces that run from rest through
+one contact back to rest, drawn from any labelled training recording, joined level to level at rest ticks, with
+their count targets summed; the long windows are plain crops, which keep the real idle stretches.
+
 Masks and gaps are respected: a window never contains an invalid tick (a masked non-finite sample, or a tick inside
 a timing gap under ``--timing-policy mask``), so no held or resampled value inside a gap is ever trained on. Windows
 start at rest (the automatic segmentation says free) where such a start exists, and their count target counts the
@@ -44,6 +50,8 @@ STAGE1_ONLY_KIND = "tacmamba-stage1"    # checkpoint kind of a run without label
 # unlabelled, and Stage 1 is what learns from it (the generated-task recipe's 20 steps barely start it).
 RECORDING_STAGE1_STEPS = 300
 _POOL_SEEDS = {"stage1": 11, "readout_short": 12, "readout_long": 13}
+MAX_REST_MARGIN_TICKS = 150     # rest kept on either side of a spliced contact: at most 1.5 s
+JOIN_LEVEL_TICKS = 5            # a piece's rest level at a join: the median of this many ticks
 
 
 @dataclass
@@ -222,6 +230,58 @@ def crop_pool(recs: list[TrainingRecording], n: int, length: int, seed, need_bou
     return Pool(force, count, phase, seg)
 
 
+def contact_pieces(rec: TrainingRecording) -> list[tuple[int, int, int, int]]:
+    """(rest_start, contact_start, contact_end, rest_end) of every contact of `rec` (a run of ticks not segmented
+    as free) that lies inside one valid stretch with at least JOIN_LEVEL_TICKS rest ticks on either side; a piece
+    [a, b) with rest_start <= a <= contact_start - JOIN_LEVEL_TICKS and contact_end + JOIN_LEVEL_TICKS <= b <=
+    rest_end starts and ends at rest."""
+    out = []
+    for a, b in valid_runs(rec.valid):
+        rest = rec.rest[a:b]
+        edges = np.flatnonzero(np.diff(np.concatenate([[1], rest.astype(np.int8), [1]])))
+        for cs, ce in zip(edges[0::2], edges[1::2]):
+            lo, hi = max(0, cs - MAX_REST_MARGIN_TICKS), min(b - a, ce + MAX_REST_MARGIN_TICKS)
+            # the rest around this contact stops at the neighbouring contacts
+            prev_end = int(edges[1::2][edges[1::2] <= cs].max(initial=0))
+            next_start = int(edges[0::2][edges[0::2] >= ce].min(initial=b - a))
+            lo, hi = max(lo, prev_end), min(hi, next_start)
+            if cs - lo >= JOIN_LEVEL_TICKS and hi - ce >= JOIN_LEVEL_TICKS:
+                out.append((a + lo, a + int(cs), a + int(ce), a + hi))
+    return out
+
+
+def splice_pool(recs: list[TrainingRecording], n: int, length: int, seed, what: str) -> Pool | None:
+    """`n` windows of `length` ticks, each a chain of contact pieces (:func:`contact_pieces`) of the labelled
+    `recs` joined at rest: each piece is shifted so that its first rest ticks continue the previous piece's last
+    rest level (no step at a join), its count target continues the running count and its segments the running
+    segment index. None when the recordings hold no such contact."""
+    pieces = [(r, p) for r in recs for p in contact_pieces(r)]
+    if not pieces:
+        return None
+    rng = np.random.default_rng(seed)
+    force = np.empty((int(n), length, 1), np.float32)
+    count, phase, seg = (np.zeros((int(n), length), np.int64) for _ in range(3))
+    for k in range(int(n)):
+        t, level, c0, s0 = 0, None, 0, 0
+        while t < length:
+            r, (rs, cs, ce, re) = pieces[int(rng.integers(len(pieces)))]
+            a = int(rng.integers(rs, cs - JOIN_LEVEL_TICKS + 1))
+            b = int(rng.integers(ce + JOIN_LEVEL_TICKS, re + 1))
+            m = min(b - a, length - t)
+            f = r.force_N[a: a + m, 0].astype(np.float64)
+            if level is not None:
+                f = f - np.median(r.force_N[a: a + JOIN_LEVEL_TICKS, 0]) + level
+            force[k, t: t + m, 0] = f
+            phase[k, t: t + m] = r.phase[a: a + m]
+            seg[k, t: t + m] = r.segments[a: a + m] - r.segments[a] + s0
+            c = r.count[a: a + m] - (r.count[a - 1] if a > 0 else 0)
+            count[k, t: t + m] = c + c0
+            level = float(np.median(f[-JOIN_LEVEL_TICKS:]))
+            c0, s0 = int(count[k, t + m - 1]), int(seg[k, t + m - 1]) + 1
+            t += m
+    return Pool(force, count, phase, seg)
+
+
 def recording_pools(cfg: TrainConfig, split: FolderSplit) -> tuple[Pool, tuple[Pool, Pool]]:
     """(Stage-1 pool over every training recording, (short, long) readout pools over the labelled ones).
 
@@ -233,8 +293,11 @@ def recording_pools(cfg: TrainConfig, split: FolderSplit) -> tuple[Pool, tuple[P
     labelled = split.train_labelled
     if not labelled:
         return stage1, (stage1, stage1)
-    short = crop_pool(labelled, cfg.n_short_episodes, cfg.short_window_ticks, [cfg.seed, _POOL_SEEDS["readout_short"]],
-                      need_boundary=False, what=f"{split.folder}: readout")
+    short_seed = [cfg.seed, _POOL_SEEDS["readout_short"]]
+    short = splice_pool(labelled, cfg.n_short_episodes, cfg.short_window_ticks, short_seed, f"{split.folder}: readout")
+    if short is None:   # no contact with rest around it: plain crops
+        short = crop_pool(labelled, cfg.n_short_episodes, cfg.short_window_ticks, short_seed, need_boundary=False,
+                          what=f"{split.folder}: readout")
     long = crop_pool(labelled, cfg.n_train_episodes, cfg.window_ticks, [cfg.seed, _POOL_SEEDS["readout_long"]],
                      need_boundary=False, what=f"{split.folder}: readout")
     return stage1, (short, long)

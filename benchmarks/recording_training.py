@@ -1,0 +1,200 @@
+"""`tacmamba train --data DIR` on a folder of unlabelled + labelled recordings: held-out count accuracy, what Stage 1
+buys, what the shipped checkpoint buys, wall time; and `tacmamba embed` speed against real time.
+
+Usage: python benchmarks/recording_training.py [--unlabelled 40] [--labelled 8] [--test 16] [--ticks 5000]
+                                               [--work DIR] [--out reports/recording_training.json]
+
+The training folder holds --unlabelled + --labelled + 2 labelled generated episodes of --ticks ticks (default 50 s):
+`train --data` holds 2 of the labelled ones out by episode (--val-fraction), so the readout sees exactly --labelled.
+A second folder of --test labelled episodes (another generator seed) is never trained on by any variant: every
+variant is scored on it with `tacmamba eval` (per-tick count accuracy over all its ticks), beside `train`'s own
+held-out line. Variants, each one `python -m tacmamba train --data` run on the same folder and split:
+
+* ``stage1_then_readout``: the defaults (Stage 1 on all 48 training recordings, then the readout on the labelled);
+* ``readout_only_random_encoder``: ``--stage1-steps 0`` (no Stage 1: the readout stage fine-tunes a randomly
+  initialised encoder on the labelled recordings alone), what Stage 1 buys;
+* ``readout_head_only_random_encoder``: ``--stage1-steps 0 --frozen-encoder`` (only the head learns, on a random
+  encoder's features);
+* ``init_default``: ``--init default`` (the shipped pretrained checkpoint, then both stages on the folder).
+
+Every command runs as its own process with OMP_NUM_THREADS=1 (one training job at a time); its wall and CPU time
+and the 1-minute load average before and after are recorded (a shared machine: other jobs ran beside it).
+Targets: stage1_then_readout >= 0.90 count accuracy on the test recordings, train wall <= 900 s; embed >= 50x real
+time. Exit 1 when a target is missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tacbase.atomic_output import atomic_write_json, atomic_write_text  # noqa: E402
+from tacbase.markdown_table import markdown_table  # noqa: E402
+
+VARIANTS = {
+    "stage1_then_readout": [],
+    "readout_only_random_encoder": ["--stage1-steps", "0"],
+    "init_default": ["--init", "default"],
+    "readout_head_only_random_encoder": ["--stage1-steps", "0", "--frozen-encoder"],
+}
+TARGET_ACCURACY = 0.90
+TARGET_TRAIN_S = 900.0
+TARGET_EMBED_X = 50.0
+HELD_OUT_IN_FOLDER = 2
+
+
+def _run(argv: list[str]) -> dict:
+    """`python -m tacmamba ARGV` in a child process on one thread: exit code, stdout lines, wall / CPU s, load."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    load0 = os.getloadavg()[0]
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "tacmamba", *argv], cwd=ROOT, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode != 0:
+        raise SystemExit(f"python -m tacmamba {' '.join(argv)} exited {p.returncode}: {p.stderr.strip()[-400:]}")
+    return {"command": "python -m tacmamba " + " ".join(argv), "wall_s": round(wall, 2),
+            "cpu_s": round((ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime), 2),
+            "load_avg_1min_before": round(load0, 2), "load_avg_1min_after": round(os.getloadavg()[0], 2),
+            "stdout": p.stdout.strip().splitlines()}
+
+
+def _last_value(lines: list[str], key: str) -> float | None:
+    for line in reversed(lines):
+        if line.startswith(key + "="):
+            return float(line.split("=", 1)[1])
+    return None
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--unlabelled", type=int, default=40)
+    ap.add_argument("--labelled", type=int, default=8, help="labelled recordings the readout trains on")
+    ap.add_argument("--test", type=int, default=16, help="labelled test recordings never trained on")
+    ap.add_argument("--ticks", type=int, default=5000, help="ticks per recording (5000 = 50 s)")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated subset of " + ", ".join(VARIANTS))
+    ap.add_argument("--train-flags", default="", help="extra flags for every `train` run (a quick check of this "
+                                                      "script, e.g. '--stage1-steps 2 --readout-steps 4'); the "
+                                                      "report records them")
+    ap.add_argument("--work", help="folder for the generated recordings and runs (default: a temporary one)")
+    ap.add_argument("--out", default="reports/recording_training.json", help="JSON report (the .md beside it)")
+    args = ap.parse_args(argv)
+    variants = [v for v in args.variants.split(",") if v]
+    unknown = sorted(set(variants) - set(VARIANTS))
+    if unknown:
+        ap.error(f"--variants: unknown {unknown}")
+    out = Path(args.out)
+
+    def write(report: dict) -> None:   # after every variant, so a long run leaves what it measured
+        atomic_write_json(out, report)
+        atomic_write_text(out.with_suffix(".md"), _markdown(report))
+
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(args.work) if args.work else Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        report = _bench(args, variants, work, write)
+    print(f"wrote {out} and {out.with_suffix('.md')}")
+    return 0 if report["targets_met"] else 1
+
+
+def _bench(args, variants: list[str], work: Path, write) -> dict:
+    train_dir, test_dir = work / "train_recordings", work / "test_recordings"
+    n_lab = args.labelled + HELD_OUT_IN_FOLDER
+    total = args.unlabelled + n_lab
+    gen = [_run(["data", "generate", "--episodes", str(total), "--labelled", str(n_lab), "--ticks", str(args.ticks),
+                 "--seed", "1", "--out", str(train_dir), "--overwrite", "--quiet"]),
+           _run(["data", "generate", "--episodes", str(args.test), "--ticks", str(args.ticks), "--seed", "2",
+                 "--out", str(test_dir), "--overwrite", "--quiet"])]
+    val_fraction = HELD_OUT_IN_FOLDER / n_lab
+    results = {}
+    for name in variants:
+        run_dir = work / f"run_{name}"
+        tr = _run(["train", "--data", str(train_dir), "--out", str(run_dir), "--overwrite", "--quiet",
+                   "--val-fraction", f"{val_fraction:.6g}", *args.train_flags.split(), *VARIANTS[name]])
+        ev = _run(["eval", "--checkpoint", str(run_dir / "encoder.ckpt"), "--data", str(test_dir), "--quiet"])
+        results[name] = {"train": {k: v for k, v in tr.items() if k != "stdout"},
+                         "train_stdout_tail": tr["stdout"][-4:],
+                         "heldout_accuracy_in_folder": _last_value(tr["stdout"], "heldout_accuracy"),
+                         "test_accuracy": _last_value(ev["stdout"], "accuracy"),
+                         "test_per_recording": [ln for ln in ev["stdout"] if ln.startswith("[eval]")]}
+        print(f"{name}: test accuracy {results[name]['test_accuracy']}, held-out (folder) "
+              f"{results[name]['heldout_accuracy_in_folder']}, train {tr['wall_s']:.0f} s wall", flush=True)
+        write(_report(args, gen, results, None, val_fraction, complete=False))
+    embed = None
+    if variants:
+        ck = work / f"run_{variants[0]}" / "encoder.ckpt"
+        emb = _run(["embed", "--checkpoint", str(ck), "--data", str(test_dir), "--out", str(work / "embed"),
+                    "--overwrite", "--quiet"])
+        seconds = args.test * args.ticks / 100.0
+        embed = {k: v for k, v in emb.items() if k != "stdout"}
+        embed.update(recorded_seconds=seconds, real_time_factor_wall=round(seconds / emb["wall_s"], 1),
+                     note="wall time of the whole command: interpreter start, imports, checkpoint load, validation of "
+                          "every recording, the encoder and readout over every tick, one NPZ per recording")
+    report = _report(args, gen, results, embed, val_fraction, complete=True)
+    write(report)
+    return report
+
+
+def _report(args, gen: list[dict], results: dict, embed: dict | None, val_fraction: float, complete: bool) -> dict:
+    main_run = results.get("stage1_then_readout")
+    checks = {}
+    if main_run:
+        checks["test_accuracy_ge_0.90"] = (main_run["test_accuracy"] or 0.0) >= TARGET_ACCURACY
+        checks["train_wall_le_900_s"] = main_run["train"]["wall_s"] <= TARGET_TRAIN_S
+    if embed:
+        checks["embed_ge_50x_real_time"] = embed["real_time_factor_wall"] >= TARGET_EMBED_X
+    return {
+        "what": "train --data on generated button recordings; test accuracy = tacmamba eval's per-tick count accuracy "
+                "over all ticks of recordings no variant trained on",
+        "folder": {"unlabelled": args.unlabelled, "labelled_trained_on": args.labelled,
+                   "labelled_held_out_in_folder": HELD_OUT_IN_FOLDER, "val_fraction": val_fraction,
+                   "ticks_per_recording": args.ticks, "seconds_per_recording": args.ticks / 100.0,
+                   "test_recordings": args.test, "generator_seeds": {"train": 1, "test": 2}},
+        "extra_train_flags": args.train_flags,
+        "generate": [{k: v for k, v in g.items() if k != "stdout"} for g in gen],
+        "complete": complete, "variants": results, "embed": embed, "checks": checks,
+        "targets_met": all(checks.values()),
+        "targets": {"test_accuracy": TARGET_ACCURACY, "train_wall_s": TARGET_TRAIN_S,
+                    "embed_real_time_x": TARGET_EMBED_X},
+        "threads": 1, "cpu_count": os.cpu_count(),
+        "machine": "shared 2-core machine: other engineers' jobs ran beside these (see the load averages)",
+    }
+
+
+def _markdown(r: dict) -> str:
+    f = r["folder"]
+    rows = [[name, f"{v['test_accuracy']:.4f}" if v["test_accuracy"] is not None else "-",
+             f"{v['heldout_accuracy_in_folder']:.4f}" if v["heldout_accuracy_in_folder"] is not None else "-",
+             f"{v['train']['wall_s']:.0f}", f"{v['train']['cpu_s']:.0f}",
+             f"{v['train']['load_avg_1min_before']:.1f} / {v['train']['load_avg_1min_after']:.1f}"]
+            for name, v in r["variants"].items()]
+    text = "# train --data on recordings\n\n" + ("" if r["complete"] else "(partial: the run was still going)\n\n")
+    text += (f"{f['unlabelled']} unlabelled + {f['labelled_trained_on']} labelled {f['seconds_per_recording']:.0f}-s "
+            f"recordings trained on ({f['labelled_held_out_in_folder']} more labelled ones in the folder are held out "
+            f"by `--val-fraction {f['val_fraction']:.3g}`); test: {f['test_recordings']} more labelled recordings no "
+            "variant trained on (`tacmamba eval`, per-tick count accuracy over all ticks). One thread per process; "
+            f"{r['machine']}.\n\n")
+    text += markdown_table(["variant", "test accuracy", "held-out (folder)", "train wall s", "train CPU s",
+                            "load before / after"], rows, ["l", "r", "r", "r", "r", "r"])
+    if r["embed"]:
+        e = r["embed"]
+        text += (f"\n`embed` over the {f['test_recordings']} test recordings ({e['recorded_seconds']:.0f} s recorded): "
+                 f"{e['wall_s']:.1f} s wall, {e['real_time_factor_wall']:.0f}x real time (whole command).\n")
+    text += "\nChecks: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in r["checks"].items()) + "\n"
+    for name, v in r["variants"].items():
+        text += f"\n- `{name}`: `{v['train']['command']}`"
+    return text + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
