@@ -68,6 +68,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--tiny", action="store_true", help="tiny sizes for tests (minutes -> seconds)")
     p.add_argument("--jobs", type=bounded_int(1, 64, "--jobs"), default=2,
                    help="models trained in parallel (one torch thread each)")
+    p.add_argument("--leave-switches-out", action="store_true",
+                   help="button: train every model on the training switches of the fixed leave-switches-out split "
+                        "and add the accuracy on episodes of the held-out switches (a column / JSON field)")
     add_quiet(p, no_progress_alias=True)
     p.set_defaults(func=run)
 
@@ -166,8 +169,12 @@ def default_config(model: str, task: str, seed: int, tiny: bool):
 
 
 def _train_and_score(m: str, task: str, seeds: int, history: int, eval_episodes: int, overrides: dict | None,
-                     tiny: bool, progress: bool, threads: int) -> tuple[dict, dict]:
-    """Train ``m`` for every seed and score it on the held-out episodes: (row without latency, config)."""
+                     tiny: bool, progress: bool, threads: int, leave_out: bool = False) -> tuple[dict, dict]:
+    """Train ``m`` for every seed and score it on the held-out episodes: (row without latency, config).
+
+    With `leave_out` the training episodes and the ``accuracy`` test episodes use the training switches of the
+    leave-switches-out split only, and ``accuracy_leave_switches_out`` is scored on episodes of its held-out
+    switches (never seen in training)."""
     import torch
 
     from .evaluation import evaluate
@@ -175,17 +182,26 @@ def _train_and_score(m: str, task: str, seeds: int, history: int, eval_episodes:
     from .training import train
     from .window_sampling import make_pool, make_pools
     torch.set_num_threads(threads)
-    eval_pool = make_pool(task, eval_episodes, history, TEST_POOL_SEED)
-    accs, accs_all, sps, train_s, cfg, pools, res = [], [], [], [], None, None, None
+    train_curves = lo_pool = None
+    if leave_out:
+        from tactile_data.switch_splits import leave_switches_out
+        split = leave_switches_out()
+        train_curves = split.train
+        lo_pool = make_pool(task, eval_episodes, history, TEST_POOL_SEED + 1, curves=split.test)
+    eval_pool = make_pool(task, eval_episodes, history, TEST_POOL_SEED, curves=train_curves)
+    accs, accs_all, accs_lo, sps, train_s, cfg, pools, res = [], [], [], [], [], None, None, None
     for s in range(seeds):
         cfg = with_overrides(default_config(m, task, s, tiny), **(overrides or {}))
         if pools is None:   # the same training episodes for every seed and every model (fixed pool seeds)
-            pools = make_pools(cfg)
+            pools = make_pools(cfg, curves=train_curves)
         t0 = time.perf_counter()
         res = train(cfg, progress=progress, pools=pools)
         train_s.append(time.perf_counter() - t0)
         ev = evaluate(res.model, res.readout, m, eval_pool, cfg.n_count, cfg.eval_queries_per_episode, seed=0)
         accs.append(ev["accuracy"])
+        if lo_pool is not None:
+            accs_lo.append(evaluate(res.model, res.readout, m, lo_pool, cfg.n_count, cfg.eval_queries_per_episode,
+                                    seed=0)["accuracy"])
         if "accuracy_all_ticks" in ev:
             accs_all.append(ev["accuracy_all_ticks"])
         sps.append(res.log["samples_per_s"])
@@ -198,12 +214,16 @@ def _train_and_score(m: str, task: str, seeds: int, history: int, eval_episodes:
            "train_window_ticks": cfg.window_ticks}
     if accs_all:
         row["accuracy_all_ticks"] = float(np.mean(accs_all))
+    if accs_lo:
+        row.update(accuracy_leave_switches_out=float(np.mean(accs_lo)),
+                   accuracy_leave_switches_out_std=float(np.std(accs_lo)), accuracy_leave_switches_out_per_seed=accs_lo)
     return row, cfg.to_dict()
 
 
 def run_benchmark(task: str = "button", models=TABLE_MODELS, seeds: int = 2, history: int = 5000,
                   eval_episodes: int = 12, overrides: dict | None = None, latency_steps: int = 20,
-                  out_dir: str | Path = "reports", tiny: bool = False, progress: bool = True, jobs: int = 1) -> dict:
+                  out_dir: str | Path = "reports", tiny: bool = False, progress: bool = True, jobs: int = 1,
+                  leave_switches_out: bool = False, command_line: str = "") -> dict:
     """Train/score every model (``jobs`` models at a time in spawned processes, one torch thread each),
     then measure latency and memory one model at a time, so the timings do not compete with training."""
     import torch
@@ -214,14 +234,16 @@ def run_benchmark(task: str = "button", models=TABLE_MODELS, seeds: int = 2, his
         raise ConfigError(f"bench-accuracy: --seeds={seeds!r} must be >= 1")
     if jobs < 1:
         raise ConfigError(f"bench-accuracy: --jobs={jobs!r} must be >= 1")
+    if leave_switches_out and task != "button":
+        raise ConfigError(f"bench-accuracy: --leave-switches-out splits the button switches; task is {task!r}")
     t_start = time.perf_counter()
     # at most 2 threads: the models are small, more threads only add synchronisation; a lower setting
     # (OMP_NUM_THREADS, torch.set_num_threads) is kept
     threads = 1 if jobs > 1 else max(1, min(2, torch.get_num_threads()))
     # slowest first, so parallel jobs finish together; rows go back to the table order afterwards
     run_order = sorted(models, key=lambda m: -RELATIVE_COST.get(m, 1.0))
-    args = [(m, task, seeds, history, eval_episodes, overrides, tiny, progress and jobs == 1, threads)
-            for m in run_order]
+    args = [(m, task, seeds, history, eval_episodes, overrides, tiny, progress and jobs == 1, threads,
+             leave_switches_out) for m in run_order]
     if jobs == 1:
         done = [_train_and_score(*a) for a in args]
     else:
@@ -239,9 +261,12 @@ def run_benchmark(task: str = "button", models=TABLE_MODELS, seeds: int = 2, his
     order = ["model", "accuracy", "accuracy_std", "seeds", "params", "median_us", "peak_mem_mb"]
     results = [{**{k: r[k] for k in order}, **{k: v for k, v in r.items() if k not in order}} for r in results]
     train_cfg = done[-1][1]
-    report = {"task": task, "history": history, "results": results,
+    report = {"task": task, "history": history, "results": results, "command": command_line,
               "protocol": {"eval_episodes": eval_episodes, "test_pool_seed": TEST_POOL_SEED,
                            "validation_pool_seed": VALIDATION_POOL_SEED,
+                           "switches": ("leave-switches-out split (tactile_data.switch_splits): training and "
+                                        "`accuracy` on its training switches, `accuracy_leave_switches_out` on its "
+                                        "held-out switches" if leave_switches_out else "all of the generator's"),
                            "queries_per_episode": train_cfg["eval_queries_per_episode"],
                            "metric": "count accuracy at uniformly drawn query ticks, whole history before each",
                            "training": {k: v for k, v in train_cfg.items() if k not in ("model", "seed",
@@ -256,11 +281,12 @@ def run_benchmark(task: str = "button", models=TABLE_MODELS, seeds: int = 2, his
 
 
 def table_markdown(report: dict) -> str:
+    lo = all("accuracy_leave_switches_out" in r for r in report["results"])
     lines = [f"# Table I on our data: task `{report['task']}`, history {report['history']} ticks "
              f"({report['history'] / 100:.0f} s at 100 Hz)", "",
-             "| Model | Acc. | Lat. (ms) | Mem. (MB) | State (kB) | Params | Seeds | train samples/s "
-             "(Stage 1 / readout short / readout long) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| Model | Acc. |" + (" Acc. held-out switches |" if lo else "") + " Lat. (ms) | Mem. (MB) | State (kB) "
+             "| Params | Seeds | train samples/s (Stage 1 / readout short / readout long) |",
+             "|---|---|" + ("---|" if lo else "") + "---|---|---|---|---|---|"]
     top = max(report["results"], key=lambda r: r["accuracy"])
     for r in report["results"]:
         acc = f"{100 * r['accuracy']:.2f}% +- {100 * r['accuracy_std']:.2f}"
@@ -269,7 +295,9 @@ def table_markdown(report: dict) -> str:
             acc = f"**{acc}**"
         sps = " / ".join(f"{v:.1f}" for v in r["train_samples_per_s"].values())
         state = f"{r['state_kb']:.1f}" if "state_kb" in r else "-"
-        lines.append(f"| {PAPER_NAMES.get(r['model'], r['model'])} | {acc} | {r['median_us'] / 1000:.3f} +- "
+        acc_lo = (f" {100 * r['accuracy_leave_switches_out']:.2f}% +- "
+                  f"{100 * r['accuracy_leave_switches_out_std']:.2f} |" if lo else "")
+        lines.append(f"| {PAPER_NAMES.get(r['model'], r['model'])} | {acc} |{acc_lo} {r['median_us'] / 1000:.3f} +- "
                      f"{r['latency_std_us'] / 1000:.3f} | {r['peak_mem_mb']:.2f} | {state} | {r['params']} | "
                      f"{r['seeds']} | {sps} |")
     p = report["protocol"]
@@ -286,6 +314,10 @@ def table_markdown(report: dict) -> str:
               f"{p['training']['stage2_steps'] - p['training']['short_steps']} readout steps), Adam lr "
               f"{p['training']['lr']:g}, the same for every model. "
               f"Wall time of the whole run: {report['wall_seconds'] / 60:.1f} min.", ""]
+    if lo:
+        lines += [f"Switches: {p['switches']}.", ""]
+    if report.get("command"):
+        lines += [f"Command: `{report['command']}`", ""]
     return "\n".join(lines)
 
 
@@ -319,6 +351,22 @@ def write_reports(report: dict, out: Path) -> None:
     plot_report(report, out / "encoder_accuracy.png")
 
 
+def _command_line(args) -> str:
+    """The command as run (flags that differ from the defaults), for the report."""
+    parts = ["python -m tacmamba bench-accuracy"]
+    for flag, v, default in (("--task", args.task, "button"), ("--models", args.models, ",".join(TABLE_MODELS)),
+                             ("--seeds", args.seeds, 2), ("--history", args.history, 5000),
+                             ("--eval-episodes", args.eval_episodes, 24), ("--stage1-steps", args.stage1_steps, None),
+                             ("--readout-steps", args.readout_steps, None), ("--window", args.window, None),
+                             ("--short-steps", args.short_steps, None), ("--episodes", args.episodes, None),
+                             ("--latency-steps", args.latency_steps, 20), ("--out", args.out, "reports"),
+                             ("--jobs", args.jobs, 2)):
+        if v != default:
+            parts += [flag, str(v)]
+    parts += [f for f, on in (("--tiny", args.tiny), ("--leave-switches-out", args.leave_switches_out)) if on]
+    return " ".join(parts)
+
+
 def run(args) -> int:
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     overrides = {"stage1_steps": args.stage1_steps, "stage2_steps": args.readout_steps,
@@ -329,7 +377,8 @@ def run(args) -> int:
     for m in models:
         with_overrides(default_config(m, args.task, 0, args.tiny), **overrides)
     rep = run_benchmark(args.task, models, args.seeds, args.history, args.eval_episodes, overrides,
-                        args.latency_steps, args.out, args.tiny, progress=not args.quiet, jobs=args.jobs)
+                        args.latency_steps, args.out, args.tiny, progress=not args.quiet, jobs=args.jobs,
+                        leave_switches_out=args.leave_switches_out, command_line=_command_line(args))
     print(table_markdown(rep))
     print(f"wrote {Path(args.out) / 'encoder_accuracy.json'} and {Path(args.out) / 'encoder_table.md'}")
     return 0

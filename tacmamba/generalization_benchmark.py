@@ -6,7 +6,7 @@ restricted to the *training* switches of a fixed leave-switches-out split
 (:mod:`tactile_data.switch_splits`) -- or a given checkpoint is evaluated as it is -- and scored per split:
 
 * ``in_distribution``: the project's generator on the training switches (what it was trained on);
-* ``leave_switches_out``: the project's generator on the held-out tactile switches;
+* ``leave_switches_out``: the project's generator on the held-out switches (tactile and linear);
 * ``independent_all_switches`` / ``independent_held_out_switches``: the independent press process
   (:mod:`tactile_data.independent_presses`: 70% tactile / 30% linear, other dynamics, fingertip low-pass,
   other sensor chain) on all labelled switches / on the held-out ones only;
@@ -58,6 +58,28 @@ OOD_FAST_HARD = PressProcessConfig(press_speed_mm_s=(60.0, 150.0), release_speed
 # a worse sensor than the generator's (white noise 0.008 N, drift 0.002 N/sqrt(s), no fingertip low-pass)
 OOD_SENSOR = PressProcessConfig(lowpass_hz=(10.0, 15.0), white_noise_N=(0.03, 0.06), drift_N_per_s=(0.005, 0.02),
                                 drift_walk_N_per_sqrt_s=0.01, full_scale_N=(25.0, 40.0))
+
+
+def training_ranges() -> dict:
+    """The press dynamics and sensor the default training sees: the generator's ranges
+    (:class:`tactile_data.button_presses.ButtonPressRanges`) through the training augmentation
+    (:data:`tactile_data.augmentation.TRAINING_AUGMENT`): {quantity: [lo, hi]}. The out-of-range splits lie
+    outside these (tested)."""
+    from tactile_data.augmentation import TRAINING_AUGMENT as A
+    from tactile_data.button_presses import ButtonPressRanges
+    from tactile_data.sensor_model import SensorConfig
+    r, sensor = ButtonPressRanges(), SensorConfig()
+    slow, fast = A.stretch_range[0] * (1 - A.warp_strength), A.stretch_range[1] * (1 + A.warp_strength)
+    white_hi = float(np.hypot(sensor.white_noise_N * r.noise_scale[1], A.white_noise_N))
+    return {"press_speed_mm_s": [r.press_speed_mm_s[0] * slow, r.press_speed_mm_s[1] * fast],
+            "release_speed_mm_s": [r.release_speed_mm_s[0] * slow, r.release_speed_mm_s[1] * fast],
+            "dwell_s": [r.dwell_s[0] / fast, r.dwell_s[1] / slow],
+            "peak_force_N": [r.peak_force_N[0] * A.scale_range[0], r.peak_force_N[1] * A.scale_range[1]],
+            "lowpass_hz_per_stage": [A.lowpass_hz[0], None],
+            "white_noise_N": [float(np.hypot(sensor.white_noise_N * r.noise_scale[0], A.white_noise_N)), white_hi],
+            "drift_slope_N_per_s": list(r.drift_slope_N_per_s),
+            "full_scale_N": [sensor.range_N * r.range_scale[0], sensor.range_N * r.range_scale[1]],
+            "linear_fraction": r.linear_fraction}
 
 
 @dataclass
@@ -117,7 +139,8 @@ def _generator_episodes(curves, n: int, ticks: int, seed: int) -> list[ScoredEpi
     out = []
     for _ in range(n):
         ep = generate_episode(cfg, rng, list(curves))
-        presses = [(s, s + e.force_N.size, False, len(e.event_ticks)) for s, e in ep.events]
+        presses = [(s, s + e.force_N.size, bool(e.info.get("linear", False)), len(e.event_ticks))
+                   for s, e in ep.events]
         visible = sum(click_visible(ep.true_force_N, s, t) for s, t, _, c in presses if c)
         out.append(ScoredEpisode(ep.force_N, ep.labels["label_count"], presses, visible))
     return out
@@ -135,10 +158,10 @@ def build_splits(split, n: int, ticks: int) -> list[tuple[str, str, list[ScoredE
     """(name, description, episodes) of every split; each split has its own generator seed."""
     all_curves = split.train + split.test
     specs = [
-        ("in_distribution", "project generator, training switches",
-         lambda s: _generator_episodes(split.train_tactile, n, ticks, s)),
-        ("leave_switches_out", "project generator, held-out tactile switches",
-         lambda s: _generator_episodes(split.test_tactile, n, ticks, s)),
+        ("in_distribution", "project generator, training switches (tactile and linear)",
+         lambda s: _generator_episodes(split.train, n, ticks, s)),
+        ("leave_switches_out", "project generator, held-out switches (tactile and linear)",
+         lambda s: _generator_episodes(split.test, n, ticks, s)),
         ("independent_all_switches", "independent press process, all switches (70% tactile / 30% linear)",
          lambda s: _independent_episodes(PressProcessConfig(), all_curves, n, ticks, s)),
         ("independent_held_out_switches", "independent press process, held-out switches only",
@@ -219,10 +242,10 @@ def _trained_models(models, checkpoint, overrides: dict, seed: int, tiny: bool, 
     for m in models:
         cfg = with_overrides(default_config(m, "button", seed, tiny), **overrides)
         t1 = time.perf_counter()
-        res = train(cfg, progress=progress, pools=training_pools(cfg, list(split.train_tactile)),
+        res = train(cfg, progress=progress, pools=training_pools(cfg, split.train),
                     checkpoint_path=save_to if m == "tacmamba" else None)
         recipes[m] = {"train_config": cfg.to_dict(), "train_seconds": time.perf_counter() - t1,
-                      "train_switches": "the split's training tactile switches only"}
+                      "train_switches": "the split's training switches (tactile and linear)"}
         trained.append((m, res.model, res.readout, cfg.n_count))
     return trained, recipes
 
@@ -257,6 +280,7 @@ def run_benchmark(models=("tacmamba",), out_dir=DEFAULT_OUT, overrides: dict | N
         report = {"command": command_line, "splits": rows,
                   "targets": {k: {"count_accuracy": a, "final_count_accuracy": f} for k, (a, f) in TARGETS.items()},
                   "switch_split": {"seed": SPLIT_SEED, **split.slugs()}, "models": recipes,
+                  "training_ranges": training_ranges(),
                   "protocol": {"test_episodes": test_episodes, "ticks": ticks, "test_seed": TEST_SEED,
                                "count_accuracy": "predicted count == true count (clipped to the readout's classes) "
                                                  "over every tick of every episode",
@@ -274,6 +298,20 @@ def _met(row: dict) -> str:
     ok = row["count_accuracy"] >= t[0] and (t[1] is None or row["final_count_accuracy"] >= t[1])
     want = f">= {100 * t[0]:.0f}%" + (f", final >= {100 * t[1]:.0f}%" if t[1] is not None else "")
     return ("met" if ok else "MISSED") + f" ({want})"
+
+
+def _ranges_lines(r: dict | None) -> list[str]:
+    if not r:
+        return []
+    def span(k, fmt):
+        lo, hi = r[k]
+        return f"{fmt.format(lo)}-{fmt.format(hi)}" if hi is not None else f">= {fmt.format(lo)}"
+    return ["Training ranges (the generator through the training augmentation): press "
+            f"{span('press_speed_mm_s', '{:.1f}')} mm/s, release {span('release_speed_mm_s', '{:.1f}')} mm/s, dwell "
+            f"{span('dwell_s', '{:.2f}')} s, peak force {span('peak_force_N', '{:.1f}')} N, fingertip low-pass "
+            f"{span('lowpass_hz_per_stage', '{:.0f}')} Hz per stage (or none), white noise "
+            f"{span('white_noise_N', '{:.3f}')} N, drift slope {span('drift_slope_N_per_s', '{:.3f}')} N/s, ADC full "
+            f"scale {span('full_scale_N', '{:.0f}')} N, {100 * r['linear_fraction']:.0f}% linear presses.", ""]
 
 
 def report_markdown(report: dict) -> str:
@@ -298,7 +336,9 @@ def report_markdown(report: dict) -> str:
              "carries at all.", "",
              "Splits:", "", *(f"- `{n}`: {d}" for n, d in desc), "",
              f"Switch split (seed {sw['seed']}): held-out tactile {', '.join(sw['test_tactile'])}; held-out linear "
-             f"{', '.join(sw['test_linear'])}. The project's generator uses tactile switches only.", "",
+             f"{', '.join(sw['test_linear'])}. Training uses the project's generator on the training switches only.",
+             "",
+             *_ranges_lines(report.get("training_ranges")),
              f"Wall time: {report['wall_seconds'] / 60:.1f} min.", ""]
     if any("checkpoint" in m for m in report["models"].values()):
         lines += ["A given checkpoint was evaluated: the held-out switches are unseen only if it was trained on the "

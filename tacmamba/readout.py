@@ -32,6 +32,31 @@ class Readout(nn.Module):
         return self.count(z), self.phase(z)
 
 
+class ClickEventHead(nn.Module):
+    """Training-only auxiliary head: features (..., F) -> the logit (...,) that a count event (a click) completed
+    within the last few ticks. It gives the encoder a direct, local target for the click (the snap-through force
+    drop) besides the count the readout reads; it is not part of the deployed readout."""
+
+    def __init__(self, feature_dim: int):
+        super().__init__()
+        self.logit = nn.Linear(feature_dim, 1)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        return self.logit(h)[..., 0]
+
+
+def click_event_targets(count: np.ndarray, window_ticks: int) -> np.ndarray:
+    """(B, L) counts -> (B, L) float32 targets: 1 on the `window_ticks` ticks from each tick where the count rises
+    (a causal observer can only know a click after it completed), else 0."""
+    c = np.asarray(count)
+    rise = np.zeros(c.shape, dtype=bool)
+    rise[:, 1:] = c[:, 1:] > c[:, :-1]
+    out = np.zeros(c.shape, dtype=np.float32)
+    for k in range(max(1, int(window_ticks))):
+        out[:, k:] = np.maximum(out[:, k:], rise[:, : c.shape[1] - k])
+    return out
+
+
 def phase_uniform_weights(segments: np.ndarray) -> np.ndarray:
     """Per-tick weights w_t = 1 / (K |P_k|) for t in P_k (Eq. 4); each row sums to 1. (B, L) -> (B, L)."""
     seg = np.atleast_2d(np.asarray(segments))

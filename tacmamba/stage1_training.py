@@ -29,7 +29,7 @@ def stage1_step(cfg: TrainConfig, model: nn.Module, disc: TemporalDiscriminator,
     """
     rng = np.random.default_rng([cfg.seed, 1, step])
     idx = draw_indices(pool, cfg.batch_size, rng, "Stage 1 (TrainConfig.batch_size vs n_short_episodes)")
-    x, _, _, seg = sample_batch(pool, idx, rng, cfg.use_augmentation)
+    x, _, _, seg = sample_batch(pool, idx, rng, cfg.augment_config())
     causal = cfg.model not in NON_CAUSAL
     b, i, j, y = sample_balanced_pairs(seg, cfg.pairs_per_class if causal else cfg.noncausal_pairs_per_class, rng)
     if causal:

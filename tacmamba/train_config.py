@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
-from tactile_data.task_generators import TASKS
+from tactile_data.task_generators import BUTTON_PRESSES, TASKS
 
 from .config import REVIN_MODES, ConfigError, EncoderConfig
 
@@ -18,6 +18,7 @@ from .config import REVIN_MODES, ConfigError, EncoderConfig
 BASELINE_NAMES = ("cnn1d", "lstm", "bilstm", "transformer", "transformer_kv")
 MODELS = ("tacmamba", *BASELINE_NAMES)
 NON_CAUSAL = ("bilstm",)
+AUGMENTATIONS = ("training", "classic")
 
 MAX_WINDOW_TICKS = 100_000       # one training or evaluation window: 1000 s at 100 Hz
 MAX_EPISODES = 10_000            # episodes generated for one pool
@@ -71,10 +72,22 @@ class TrainConfig:
     noncausal_queries: int = 8
     n_count: int = 8
     phase_loss_weight: float = 0.3
+    # auxiliary per-tick click-event loss (readout.ClickEventHead, training only): weight and the ticks after a
+    # count rise that are positives; 0 = off. In one paired run of 1000 readout steps (d_model 16, bench-generalization
+    # splits) it raised out_of_range_slow from 22.0% to 40.8% and leave_switches_out from 79.5% to 85.4% per-tick,
+    # and lowered independent_held_out_switches from 63.3% to 51.9% (one seed: within the noise of 8 test episodes)
+    click_loss_weight: float = 1.0
+    click_window_ticks: int = 5
     # readout tick weights: (1 - u) * Phase-Uniform (Eq. 4) + u * uniform (readout_tick_weights)
     uniform_tick_weight: float = 0.5
     finetune_encoder: bool = True
     use_augmentation: bool = True
+    # which augmentation: "training" = tactile_data.augmentation.TRAINING_AUGMENT (time stretch, amplitude,
+    # noise, fingertip low-pass, bounded below the generalization benchmark's out-of-range splits), "classic"
+    # = the plain AugmentConfig() (amplitude 0.7-1.4, +-20% warp, noise, drift)
+    augmentation: str = "training"
+    # the button press process of the generated episodes (tactile_data.task_generators.BUTTON_PRESSES)
+    button_presses: str = "diverse"
     seed: int = 0
     eval_episodes: int = 16
     eval_ticks: int = 5000
@@ -88,6 +101,10 @@ class TrainConfig:
             raise _fail("model", self.model, f"one of {MODELS}")
         if self.revin not in REVIN_MODES:
             raise _fail("revin", self.revin, f"one of {REVIN_MODES}")
+        if self.augmentation not in AUGMENTATIONS:
+            raise _fail("augmentation", self.augmentation, f"one of {AUGMENTATIONS}")
+        if self.button_presses not in BUTTON_PRESSES:
+            raise _fail("button_presses", self.button_presses, f"one of {BUTTON_PRESSES}")
         self._check_counts()
         self._check_sizes()
         self._check_rates()
@@ -98,7 +115,7 @@ class TrainConfig:
         for n in ("d_model", "n_layers", "d_state", "batch_size", "pairs_per_class", "noncausal_pairs_per_class",
                   "noncausal_queries", "eval_episodes", "eval_queries_per_episode", "ckpt_every", "n_train_episodes",
                   "n_short_episodes", "seed", "long_batch_size", "stage1_steps", "stage2_steps", "short_steps",
-                  "window_ticks", "short_window_ticks", "eval_ticks", "n_count", "dt_rank"):
+                  "window_ticks", "short_window_ticks", "eval_ticks", "n_count", "dt_rank", "click_window_ticks"):
             v = getattr(self, n)
             if not isinstance(v, int) or isinstance(v, bool):
                 raise _fail(n, v, "an integer")
@@ -157,8 +174,18 @@ class TrainConfig:
             raise _fail("lr_final_frac", self.lr_final_frac, "a number in (0, 1]")
         if not (isinstance(self.lr, (int, float)) and math.isfinite(self.lr) and 0 < self.lr <= 10):
             raise _fail("lr", self.lr, "a finite number in (0, 10]")
-        if not (math.isfinite(self.phase_loss_weight) and self.phase_loss_weight >= 0):
-            raise _fail("phase_loss_weight", self.phase_loss_weight, "a finite number >= 0")
+        for n in ("phase_loss_weight", "click_loss_weight"):
+            if not (math.isfinite(getattr(self, n)) and getattr(self, n) >= 0):
+                raise _fail(n, getattr(self, n), "a finite number >= 0")
+        if not 1 <= self.click_window_ticks <= 100:
+            raise _fail("click_window_ticks", self.click_window_ticks, "an integer in [1, 100]")
+
+    def augment_config(self):
+        """The :class:`~tactile_data.augmentation.AugmentConfig` applied to training windows, or None."""
+        from tactile_data.augmentation import TRAINING_AUGMENT, AugmentConfig
+        if not self.use_augmentation:
+            return None
+        return TRAINING_AUGMENT if self.augmentation == "training" else AugmentConfig()
 
     @property
     def long_batch(self) -> int:

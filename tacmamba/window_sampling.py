@@ -14,7 +14,7 @@ import torch
 from tacbase.progress import progress
 from tactile_data.augmentation import AugmentConfig, augment
 from tactile_data.phase_segmentation import segment_index, segment_phases
-from tactile_data.task_generators import GeneratorConfig, generate_episode
+from tactile_data.task_generators import BUTTON_PRESSES, GeneratorConfig, generate_episode
 
 from .config import ConfigError
 
@@ -39,16 +39,20 @@ class Pool:
 
 
 def make_pool(task: str, n: int, ticks: int, seed: int, attempts_per_5000=(2, 5), desc: str | None = None,
-              quiet: bool = True, curves=None) -> Pool:
+              quiet: bool = True, curves=None, button_presses: str = "diverse") -> Pool:
     """`n` generated episodes of `ticks` 100 Hz ticks of `task` (generator seed `seed`), stacked as a :class:`Pool`.
 
     `desc` labels a progress bar (drawn only when stderr is a terminal and not `quiet`); `curves` restricts the
-    generator to those switch curves (default: all its click curves), e.g. a leave-switches-out training side.
+    generator to those switch curves (default: all it uses), e.g. a leave-switches-out training side;
+    `button_presses` names the button press process (:data:`tactile_data.task_generators.BUTTON_PRESSES`).
     """
     if int(n) < 1:
         raise ConfigError(f"make_pool: n = {n!r} episodes of {task!r}: expected at least 1 (no window to draw from)")
+    if button_presses not in BUTTON_PRESSES:
+        raise ConfigError(f"make_pool: button_presses = {button_presses!r}: expected one of {BUTTON_PRESSES}")
     rng = np.random.default_rng(seed)
-    gcfg = GeneratorConfig(task=task, length_ticks=ticks, attempts_per_5000=tuple(attempts_per_5000))
+    gcfg = GeneratorConfig(task=task, length_ticks=ticks, attempts_per_5000=tuple(attempts_per_5000),
+                           button_presses=button_presses)
     xs, cs, ps, ss = [], [], [], []
     for _ in progress(range(n), desc=desc, quiet=quiet or desc is None):
         ep = generate_episode(gcfg, rng, curves)
@@ -63,9 +67,10 @@ def make_pools(cfg, quiet: bool = True, curves=None) -> tuple[Pool, Pool]:
     """(short, long) training pools of a :class:`~tacmamba.train_config.TrainConfig`: dense short windows
     (Stage 1 and the first readout steps) and long windows of the evaluation's length; `curves` as in make_pool."""
     short = make_pool(cfg.task, cfg.n_short_episodes, cfg.short_window_ticks, SHORT_POOL_SEED,
-                      cfg.short_attempts_per_5000, desc="short training windows", quiet=quiet, curves=curves)
+                      cfg.short_attempts_per_5000, desc="short training windows", quiet=quiet, curves=curves,
+                      button_presses=cfg.button_presses)
     long = make_pool(cfg.task, cfg.n_train_episodes, cfg.window_ticks, LONG_POOL_SEED, cfg.train_attempts_per_5000,
-                     desc="long training windows", quiet=quiet, curves=curves)
+                     desc="long training windows", quiet=quiet, curves=curves, button_presses=cfg.button_presses)
     return short, long
 
 
@@ -77,12 +82,13 @@ def draw_indices(pool: Pool, batch: int, rng: np.random.Generator, what: str) ->
     return rng.choice(len(pool), batch, replace=False)
 
 
-def sample_batch(pool: Pool, idx: np.ndarray, rng: np.random.Generator, use_aug: bool):
-    """Windows `idx` of `pool`, augmented if `use_aug`: force (B, L, 1) float32 tensor [N] and count, phase,
-    segment labels (B, L) int64 arrays (the labels follow the augmentation's time warps)."""
+def sample_batch(pool: Pool, idx: np.ndarray, rng: np.random.Generator, aug: bool | AugmentConfig | None):
+    """Windows `idx` of `pool`, augmented by `aug` (an :class:`AugmentConfig`; True = the default one; False /
+    None = none): force (B, L, 1) float32 tensor [N] and count, phase, segment labels (B, L) int64 arrays (the
+    labels follow the augmentation's time warps)."""
     x, c, p, s = pool.force[idx, :, 0], pool.count[idx], pool.phase[idx], pool.segments[idx]
-    if use_aug:
-        acfg = AugmentConfig()
+    if aug:
+        acfg = aug if isinstance(aug, AugmentConfig) else AugmentConfig()
         out = [augment(x[k], {"c": c[k], "p": p[k], "s": s[k]}, rng, acfg) for k in range(len(idx))]
         x = np.stack([o[0] for o in out])
         c, p, s = (np.stack([o[1][k] for o in out]) for k in ("c", "p", "s"))

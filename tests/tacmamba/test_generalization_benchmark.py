@@ -66,3 +66,17 @@ def test_failure_kinds_per_press():
                              "unclicked_press_counted": 0}
     assert s["presses"] == 3 and s["linear_presses"] == 1 and s["clicks"] == 2 and s["clicked_presses"] == 2
     assert s["final_count_accuracy"] == 0.0 and 0 < s["count_accuracy"] < 1
+
+
+def test_out_of_range_splits_lie_outside_the_training_ranges():
+    from tacmamba.generalization_benchmark import OOD_FAST_HARD, OOD_SENSOR, OOD_SLOW, training_ranges
+    r = training_ranges()
+    assert r["press_speed_mm_s"][0] >= OOD_SLOW.press_speed_mm_s[1]
+    assert r["press_speed_mm_s"][1] <= OOD_FAST_HARD.press_speed_mm_s[0]
+    assert r["release_speed_mm_s"][0] >= OOD_SLOW.release_speed_mm_s[1]
+    assert r["release_speed_mm_s"][1] <= OOD_FAST_HARD.release_speed_mm_s[0]
+    assert r["dwell_s"][1] <= OOD_SLOW.dwell_s[0]
+    assert r["peak_force_N"][1] <= OOD_FAST_HARD.peak_force_N[0]
+    assert r["lowpass_hz_per_stage"][0] >= OOD_SENSOR.lowpass_hz[1]
+    assert r["white_noise_N"][1] <= OOD_SENSOR.white_noise_N[0]
+    assert r["drift_slope_N_per_s"][1] <= OOD_SENSOR.drift_N_per_s[0]

@@ -17,3 +17,18 @@ def test_tiny_bench_accuracy_writes_contract(tmp_path):
     md = (tmp_path / "encoder_table.md").read_text()
     assert "| TacMamba |" in md and "| Single-LSTM |" in md
     assert rep["results"][0]["seeds"] == 1
+
+
+def test_tiny_bench_accuracy_leave_switches_out_column(tmp_path):
+    from tacmamba.cli import main
+    assert main(["bench-accuracy", "--models", "tacmamba", "--seeds", "1", "--history", "600", "--eval-episodes", "1",
+                 "--latency-steps", "3", "--out", str(tmp_path), "--tiny", "--jobs", "1", "--leave-switches-out",
+                 "--quiet"]) == 0
+    data = json.loads((tmp_path / "encoder_accuracy.json").read_text())
+    r = data["results"][0]
+    assert 0 <= r["accuracy_leave_switches_out"] <= 1 and len(r["accuracy_leave_switches_out_per_seed"]) == 1
+    assert "held-out switches" in data["protocol"]["switches"] and "--leave-switches-out" in data["command"]
+    md = (tmp_path / "encoder_table.md").read_text()
+    assert "Acc. held-out switches" in md and "| TacMamba |" in md
+    assert main(["bench-accuracy", "--task", "fries", "--models", "tacmamba", "--out", str(tmp_path / "f"), "--tiny",
+                 "--leave-switches-out", "--quiet"]) == 3
