@@ -30,6 +30,12 @@ class Rollouts:
     outcomes: dict
 
 
+def _subset(state, idx: torch.Tensor):
+    """The encoder state of the episodes `idx` (one force channel: batch * C = batch in every tensor)."""
+    return type(state)(revin=state.revin[idx], conv=tuple(c[idx] for c in state.conv),
+                       ssm=tuple(x[idx] for x in state.ssm))
+
+
 def evaluate(task, policy, source: str, encoder, n_positions: int, n_trials: int, seed: int) -> Rollouts:
     """Closed-loop rollouts of `policy` whose z_tac token is filled from `source`: "encoder" (the frozen encoder
     steps once per force tick, O(1) per tick as on the device, and the policy reads its latest h_t at each
@@ -39,6 +45,7 @@ def evaluate(task, policy, source: str, encoder, n_positions: int, n_trials: int
     B = n_positions * n_trials
     if source == "encoder":
         state = encoder.init_state(B)
+        live = np.arange(B)          # episodes the encoder still steps (a finished one needs no more h_t)
         h = torch.zeros(B, encoder.feature_dim)
         valid = torch.zeros(B, dtype=torch.bool)
     elif source in ("true_state", "none", "expert"):
@@ -59,9 +66,14 @@ def evaluate(task, policy, source: str, encoder, n_positions: int, n_trials: int
                 a = policy(torch.from_numpy(vis), torch.from_numpy(prop), h, valid).argmax(1).numpy()
             force, vis, prop = task.step(a)
             if source == "encoder":
-                ft = torch.from_numpy(force)
+                keep = ~task.done[live]
+                if not keep.all():
+                    state, live = _subset(state, torch.from_numpy(np.flatnonzero(keep))), live[keep]
+                ft = torch.from_numpy(force[live])
+                feat = h[live]
                 for k in range(ft.shape[1]):
-                    h, state = encoder.step(ft[:, k:k + 1], state)
+                    feat, state = encoder.step(ft[:, k:k + 1], state)
+                h[torch.from_numpy(live)] = feat
                 valid = torch.ones(B, dtype=torch.bool)
     glob, atomic = task.metrics()
     return Rollouts(glob.astype(bool), atomic.astype(float), np.repeat(np.arange(n_positions), n_trials),
