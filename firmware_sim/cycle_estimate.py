@@ -17,34 +17,34 @@ from .errors import FirmwareSimError
 
 SOURCE = "estimate"
 # profile -> bound -> [a per MAC, b per state element, c per (layer x d_model), d]; see the module docstring.
-# Measured 179.9 s, 6 ticks per size, sizes in reports/cycle_estimate_calibration.json.
+# Measured 93.0 s, 6 ticks per size, sizes in reports/cycle_estimate_calibration.json (optimized kernel).
 COEFFICIENTS: dict[str, dict[str, list[float]]] = {
     "cortex-m4f-168": {
-        "nominal": [4.64182, 91.2044, 452.246, 9334.93],
-        "low": [3.12744, 71.6383, 258.232, 7020.1],
-        "high": [6.39448, 118.242, 584.264, 14147.4],
+        "nominal": [4.62087, 50.1392, 572.206, 7379.77],
+        "low": [3.26217, 36.0643, 421.723, 5156.83],
+        "high": [6.38769, 74.1169, 787.8, 11684.3],
     },
     "cortex-m7-480": {
-        "nominal": [2.28918, 46.0148, 251.53, 4326.8],
-        "low": [1.23621, 27.9887, 131.83, 2788.23],
-        "high": [4.50146, 81.67, 323.195, 9098.22],
+        "nominal": [2.27638, 24.8461, 291.499, 3411.74],
+        "low": [1.30131, 14.6444, 166.879, 2100.2],
+        "high": [4.53129, 44.6796, 473.286, 6947.07],
     },
     "esp32-s3-240": {
-        "nominal": [5.19064, 102.918, 492.519, 9853.13],
-        "low": [2.53322, 58.027, 209.168, 5686.28],
-        "high": [16.9062, 315.56, 1451.74, 34349.7],
+        "nominal": [5.1655, 53.6393, 636.471, 7506.95],
+        "low": [2.64235, 29.2121, 341.595, 4177.03],
+        "high": [16.8858, 183.185, 2062.34, 26960.2],
     },
     "cortex-m0plus-64": {
-        "nominal": [12.838, 520.528, 5662.8, -9064.7],
-        "low": [11.8259, 503.12, 5529, -12661.4],
-        "high": [15.1345, 553.165, 6232.72, -9698.34],
+        "nominal": [11.8199, 240.231, 2127.44, 17880],
+        "low": [10.8077, 222.824, 1993.64, 14283.2],
+        "high": [12.0271, 247.772, 2398.1, 18263.4],
     },
 }
 MAX_RELATIVE_RESIDUAL: dict[str, dict[str, float]] = {
-    "cortex-m4f-168": {"nominal": 0.0536, "low": 0.0667, "high": 0.0508},
-    "cortex-m7-480": {"nominal": 0.0472, "low": 0.0576, "high": 0.0600},
-    "esp32-s3-240": {"nominal": 0.0576, "low": 0.0667, "high": 0.0579},
-    "cortex-m0plus-64": {"nominal": 0.0424, "low": 0.0453, "high": 0.0413},
+    "cortex-m4f-168": {"nominal": 0.0435, "low": 0.0471, "high": 0.0361},
+    "cortex-m7-480": {"nominal": 0.0515, "low": 0.0476, "high": 0.0540},
+    "esp32-s3-240": {"nominal": 0.0478, "low": 0.0471, "high": 0.0421},
+    "cortex-m0plus-64": {"nominal": 0.0209, "low": 0.0223, "high": 0.0179},
 }
 
 

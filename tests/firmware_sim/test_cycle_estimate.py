@@ -24,7 +24,8 @@ def test_fallback_rows_are_estimates_and_fit_only_on_their_high_bound(default_im
     for r in rows:
         assert r.fits == (r.cycles["high"] <= r.period_cycles)
     m0 = next(r for r in rows if r.profile == "cortex-m0plus-64")
-    assert not m0.fits                       # the default image misses the 10 ms tick on the M0+ (12.8 ms)
+    # the default image on the M0+: ~6.8 ms estimated (emulated: 6.8 ms), inside the tick even at the high bound
+    assert m0.fits and m0.cycles["nominal"] < m0.cycles["high"] <= m0.period_cycles
     text = table_markdown(rows)
     assert "estimate" in text and "| yes |" not in text
 
