@@ -68,7 +68,8 @@ def test_empty_pool_is_a_named_error():
 
 def test_pinned_tiny_run_accuracy():
     """Regression pin: a tiny deterministic run (d_model 8, 1 layer, 150 readout steps on 600-tick windows, 1 torch
-    thread) scores 0.5375 count accuracy at 400 query ticks of 4 held-out episodes (measured, torch 2.13 CPU).
+    thread) scores 0.5225 count accuracy at 400 query ticks of 4 held-out episodes (measured, torch 2.13 CPU, with the
+    diverse button generator, the training augmentation and the click-event loss; 0.5375 before them).
 
     The number changes with the training recipe (sampling, augmentation, losses, lr schedule), the encoder's
     initialisation or numerics, or the generators; a torch/BLAS version can move it by a query tick or two.
@@ -79,4 +80,4 @@ def test_pinned_tiny_run_accuracy():
                       batch_size=4, pairs_per_class=4, d_model=8, n_layers=1, d_state=4)
     res = train(cfg, progress=False)
     ev = evaluate(res.model, res.readout, "tacmamba", make_pool("button", 4, 600, 7, (10, 25)), cfg.n_count, 100)
-    assert ev["accuracy"] == pytest.approx(0.5375, abs=0.02)
+    assert ev["accuracy"] == pytest.approx(0.5225, abs=0.02)
