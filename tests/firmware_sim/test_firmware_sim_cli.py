@@ -178,19 +178,36 @@ def test_cli_smoke_subprocess_exit_code_and_one_line(tmp_path):
 
 @pytest.mark.needs_arm
 def test_budget_exits_1_when_the_image_does_not_fit_a_required_profile(image_path, tmp_path, capsys):
+    import torch
+
+    from encoder_export.calibration import calibration_ranges, tactile_streams
+    from encoder_export.quantize import quantize_encoder
+    from integer_step.image_format import write_image
+    from tacmamba import EncoderConfig, TacMambaEncoder
+
+    # d_model 32 x 2 layers takes ~14 ms on the Cortex-M0+ @64 MHz (reports/firmware_budget.md): over the 10 ms tick;
+    # the default image (d_model 16 x 2, ~6.8 ms) fits there
+    torch.manual_seed(0)
+    enc = TacMambaEncoder(EncoderConfig(d_model=32, n_layers=2)).eval()
+    big = tmp_path / "big.fwimg"
+    write_image(big, quantize_encoder(enc, calibration_ranges(enc, tactile_streams(2, 600, 1, seed=0))))
+    must = ["--must-fit", "cortex-m4f-168,cortex-m0plus-64"]
+    common = ["--d-models", "8", "--n-layers", "1", "--ticks", "2", "--quiet"]
     out = tmp_path / "budget"
-    args = ["budget", "--image", str(image_path), "--d-models", "8", "--n-layers", "1", "--ticks", "2", "--quiet",
-            "--out", str(out)]
-    # the default image on the Cortex-M0+ @64 MHz takes more than the 10 ms tick (reports/firmware_budget.md)
-    assert main([*args, "--must-fit", "cortex-m4f-168,cortex-m0plus-64"]) == 1
+    assert main(["budget", "--image", str(big), *common, "--out", str(out), *must]) == 1
     assert "cortex-m0plus-64" in capsys.readouterr().err
     data = json.loads((out / "firmware_budget.json").read_text())
-    img = [r for r in data["rows"] if r["d_model"] == 16 and r["n_layers"] == 2]
+    img = [r for r in data["rows"] if r["d_model"] == 32 and r["n_layers"] == 2]
     m0 = next(r for r in img if r["profile"] == "cortex-m0plus-64")
     m4 = next(r for r in img if r["profile"] == "cortex-m4f-168")
     assert m0["source"] == "emulator" and not m0["fits"] and m0["margin_ms"] < 0 and m0["utilization"] > 1.0
     assert m4["fits"] and m4["extra"]["bit_exact"] is True
     assert "**NO**" in (out / "firmware_budget.md").read_text()
+    out2 = tmp_path / "budget_default"
+    assert main(["budget", "--image", str(image_path), *common, "--out", str(out2), *must]) == 0
+    rows = json.loads((out2 / "firmware_budget.json").read_text())["rows"]
+    m0 = next(r for r in rows if r["d_model"] == 16 and r["n_layers"] == 2 and r["profile"] == "cortex-m0plus-64")
+    assert m0["fits"] and m0["extra"]["bit_exact"] is True
 
 
 def test_budget_model_fallback_writes_report_with_out_and_report_alias(tmp_path, capsys):
