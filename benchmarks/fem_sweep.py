@@ -1,16 +1,19 @@
-"""Benchmark of the design sweep: seconds per point on one core, the sweep mesh against the report mesh, and
-points per minute with 1 and 2 local workers and on a Dask LocalCluster.
+"""Benchmark of the design sweep: where one point's time goes, the sweep mesh against the report mesh, what sharing a
+mesh across materials saves, and points per minute with 1 and 2 local workers and on a Dask LocalCluster.
 
 Writes reports/fem_sweep/benchmark.json (or --out). Run: ``.venv/bin/python benchmarks/fem_sweep.py``.
-fTetWild is not bit-reproducible, so each mesh is made `--repeats` times and the gains are given as mean and
-spread; the report mesh's own run-to-run spread is the yardstick for the sweep mesh's error. Wall times on a
-shared machine depend on its load, recorded beside them.
+The mesher is seeded (``mesh_seed``), so each (mesh setting, seed) is one reproducible mesh; several seeds sample
+fTetWild's mesh-to-mesh scatter on purpose. The report mesh's mean over its seeds is the reference, and the sweep
+mesh's error is taken per seed (every sweep point is one seed), so ``meets_3_percent`` holds for the worst seed.
+"Seconds per point on one core" is CPU time (this process plus the mesher child), which the machine's load does
+not inflate; wall times on this shared machine are given beside it with the load average.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -20,23 +23,165 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+GAINS = ("gain_fingertip_kpa_per_n", "gain_fingerpad_kpa_per_n")
+REPORT_MESH = {"edge_length_mm": 1.5, "sensor_edge_length_mm": 0.5, "envelope_rel": 1e-3}  # fem report defaults
+OLD_SWEEP_MESH = {"edge_length_mm": 3.0, "sensor_edge_length_mm": 1.0, "envelope_rel": 3e-3}  # before this benchmark
 
-def _default_point(edge_mm: float, sensor_mm: float) -> dict:
-    return {"fem.material": "tpu_95a", "fem.edge_length_mm": edge_mm, "fem.sensor_edge_length_mm": sensor_mm}
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and its finished children (the mesher child)."""
+    return time.process_time() + resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime + \
+        resource.getrusage(resource.RUSAGE_CHILDREN).ru_stime
 
 
-def _gains(settings: dict, point: dict, repeats: int) -> dict:
+def _point(mesh: dict, material: str = "tpu_95a") -> dict:
+    return {"fem.material": material, "fem.edge_length_mm": mesh["edge_length_mm"],
+            "fem.sensor_edge_length_mm": mesh["sensor_edge_length_mm"]}
+
+
+def _gains(settings: dict, mesh: dict, seeds: list[int]) -> dict:
+    """The default design on `mesh` once per mesher seed: gains, tets, CPU and wall seconds per point."""
     from fem.sweep.point import evaluate_task
 
-    rows = []
-    for i in range(repeats):
-        rows += evaluate_task({"points": [[f"r{i}", point]], "settings": settings, "verify": False})["rows"]
-    out = {"seconds_per_point": [r["seconds"] for r in rows], "mesh_tets": [r["mesh_tets"] for r in rows]}
-    for key in ("gain_fingertip_kpa_per_n", "gain_fingerpad_kpa_per_n"):
+    rows, cpu = [], []
+    for seed in seeds:
+        c0 = _cpu_s()
+        task_settings = {**settings, "envelope_rel": mesh["envelope_rel"], "mesh_seed": seed}
+        rows += evaluate_task({"points": [[f"seed{seed}", _point(mesh)]], "verify": False,
+                               "settings": task_settings})["rows"]
+        cpu.append(_cpu_s() - c0)
+    bad = [r["error"] for r in rows if r["status"] != "ok"]
+    if bad:
+        raise RuntimeError(f"default design failed on {mesh}: {bad}")
+    out = {**mesh, "seeds": seeds, "mesh_seeded": [r["mesh_seeded"] for r in rows],
+           "mesh_tets": [r["mesh_tets"] for r in rows], "cpu_s_per_point": cpu,
+           "cpu_s_per_point_median": statistics.median(cpu),
+           "wall_s_per_point": [r["seconds"] for r in rows],
+           "wall_split_s": {k: [round(r[k], 3) for r in rows] for k in ("cad_s", "mesh_s", "solve_s")}}
+    for key in GAINS:
         v = [r[key] for r in rows]
         out[key] = {"mean": statistics.fmean(v), "min": min(v), "max": max(v), "values": v}
-    out["seconds_per_point_median"] = statistics.median(out["seconds_per_point"])
+    out["seconds_per_point"] = out["wall_s_per_point"]  # key of the earlier benchmark (wall s)
+    out["seconds_per_point_median"] = statistics.median(out["wall_s_per_point"])
     return out
+
+
+def _errors(candidate: dict, reference: dict) -> dict:
+    """Relative gain error of each seed of `candidate` against the mean of `reference`: per seed, mean, worst."""
+    out = {}
+    for key in GAINS:
+        ref = reference[key]["mean"]
+        per_seed = [abs(v - ref) / ref for v in candidate[key]["values"]]
+        out[key] = {"per_seed": per_seed, "worst": max(per_seed),
+                    "of_mean": abs(candidate[key]["mean"] - ref) / ref}
+    return out
+
+
+def _profile(settings: dict, mesh: dict) -> dict:
+    """One point taken apart (CPU s): CAD build and checks, contract files, mesher child, patch transfer, assembly,
+    factorisation, solves, and the rest of the study (contact set-up, pressure recovery, post-processing)."""
+    from fem.load_study import StudyConfig, mesh_settings, run_study
+    from fem.surface_model import load_cad_directory
+    from fem.tet_mesher import tetrahedralize
+    from fingertip_cad import FingertipDesign, build
+    from fingertip_cad.build_outputs import write_build
+
+    t = {}
+    c = _cpu_s()
+    b = build(FingertipDesign())
+    t["cad_build_and_checks"] = _cpu_s() - c
+    c = _cpu_s()
+    with tempfile.TemporaryDirectory() as tmp:
+        write_build(b, Path(tmp), preview=False)
+        surface = load_cad_directory(tmp)
+    t["contract_files_write_and_read"] = _cpu_s() - c
+    cfg = StudyConfig(edge_length_mm=mesh["edge_length_mm"], sensor_edge_length_mm=mesh["sensor_edge_length_mm"],
+                      mesh_envelope_rel=mesh["envelope_rel"], mesh_seed=settings["mesh_seed"])
+    c, w = _cpu_s(), time.perf_counter()
+    tet = tetrahedralize(surface.vertices_mm, surface.faces, mesh_settings(surface, cfg))
+    t["mesher_child_incl_start"], mesh_wall = _cpu_s() - c, time.perf_counter() - w
+    c, w = _cpu_s(), time.perf_counter()
+    res = run_study(surface, cfg, progress=False, keep_fields=False, contact_modes=("unilateral",), tet=tet)
+    t["study"], study_wall = _cpu_s() - c, time.perf_counter() - w
+    ts = res.timings_s
+    # the study's own split is wall time of this single-threaded process; scaled to its CPU total
+    scale = t["study"] / study_wall if study_wall > 0 else 1.0
+    split = {"patch_transfer": ts["mesh"] - tet.mesh_time_s, "assembly": ts["assembly"],
+             "factorisation": ts["factorisation"],
+             "solves": ts["solve"]}
+    split["contact_setup_recovery_postprocessing"] = max(study_wall - sum(split.values()), 0.0)
+    out = {k: round(v, 3) for k, v in t.items() if k != "study"}
+    out.update({f"study.{k}": round(v * scale, 3) for k, v in split.items()})
+    out["total_cpu_s"] = round(sum(t.values()), 3)
+    out["n_factorisations"], out["n_solves"] = ts["n_factorisations"], ts["n_solves"]
+    out["active_set_iterations"] = {lm: res.series[(lm, "unilateral")].active_set_iterations
+                                    for lm in ("fingertip", "fingerpad")}
+    out["mesh_tets"], out["dofs"] = int(tet.tets.shape[0]), int(res.model.K.shape[0])
+    out["mesher_wall_s"] = round(mesh_wall, 3)
+    return out
+
+
+def _reuse(settings: dict, materials: list[str]) -> dict:
+    """CPU s of the default geometry in several materials: one task (one CAD build, one mesh, shared patch transfer
+    and unit matrices) against one task per material (each its own build and mesh)."""
+    from fem.sweep.point import evaluate_task
+
+    points = [[f"m{i}", {"fem.material": m}] for i, m in enumerate(materials)]
+    c = _cpu_s()
+    shared = evaluate_task({"points": points, "settings": settings, "verify": False})["rows"]
+    shared_cpu = _cpu_s() - c
+    c = _cpu_s()
+    alone = [evaluate_task({"points": [p], "settings": settings, "verify": False})["rows"][0] for p in points]
+    alone_cpu = _cpu_s() - c
+    return {"materials": materials, "one_task_cpu_s": shared_cpu, "one_task_per_material_cpu_s": alone_cpu,
+            "saving": 1.0 - shared_cpu / alone_cpu,
+            "solve_wall_s_in_one_task": [r["solve_s"] for r in shared],
+            "solve_wall_s_alone": [r["solve_s"] for r in alone],
+            "same_gains": all(abs(a[k] - b[k]) <= 1e-9 * abs(b[k]) for a, b in zip(shared, alone) for k in GAINS)}
+
+
+def _symbolic_reuse(settings: dict, mesh: dict) -> dict:
+    """SuperLU with its fill-reducing ordering computed again (as now, per material) against reusing the first
+    factorisation's column ordering on a second matrix of the same pattern (another material): what reusing the
+    symbolic analysis could save with scipy's SuperLU, which exposes only the ordering."""
+    import numpy as np
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    from fem.boundary_patches import transfer_patches
+    from fem.elastic_model import ElasticModel
+    from fem.load_study import StudyConfig, mesh_settings
+    from fem.materials import material_preset
+    from fem.report import build_default_cad
+    from fem.surface_model import load_cad_directory
+    from fem.tet_mesher import tetrahedralize
+    from fingertip_cad.fem_contract import SUPPORT_PATCHES
+
+    with tempfile.TemporaryDirectory() as tmp:
+        surface = load_cad_directory(build_default_cad(Path(tmp)))
+    cfg = StudyConfig(edge_length_mm=mesh["edge_length_mm"], sensor_edge_length_mm=mesh["sensor_edge_length_mm"],
+                      mesh_envelope_rel=mesh["envelope_rel"], mesh_seed=settings["mesh_seed"])
+    patched = transfer_patches(surface, tetrahedralize(surface.vertices_mm, surface.faces, mesh_settings(surface, cfg)))
+    first = ElasticModel(patched, material_preset("tpu_95a"))
+    second = ElasticModel(patched, material_preset("pla"), forms=first.forms)
+    free = np.setdiff1d(np.arange(first.K.shape[0]), first.patch_dofs(list(SUPPORT_PATCHES)))
+    A1, A2 = (sp.csc_matrix(m.K[free][:, free]) for m in (first, second))
+    opts = {"SymmetricMode": True}
+    lu1 = splu(A1, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=opts)
+    c = time.process_time()
+    splu(A2, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=opts)
+    fresh = time.process_time() - c
+    perm = np.argsort(lu1.perm_c)  # Pr A Pc = L U with A Pc = A[:, argsort(perm_c)]
+    c = time.process_time()
+    A2p = A2[perm][:, perm].tocsc()
+    lu2 = splu(A2p, permc_spec="NATURAL", diag_pivot_thresh=0.0, options=opts)
+    reused = time.process_time() - c
+    b = np.ones(A2.shape[0])
+    x = np.empty_like(b)
+    x[perm] = lu2.solve(b[perm])
+    ref = splu(A2, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=opts).solve(b)
+    return {"dofs": int(A2.shape[0]), "superlu_fresh_ordering_cpu_s": fresh, "superlu_reused_ordering_cpu_s": reused,
+            "saving": 1.0 - reused / fresh, "solution_rel_diff": float(np.abs(x - ref).max() / np.abs(ref).max())}
 
 
 def _scaling(n_points: int, workers: int, dask: str | None) -> dict:
@@ -47,52 +192,70 @@ def _scaling(n_points: int, workers: int, dask: str | None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         grid = Path(tmp) / "grid.toml"
         grid.write_text(grid_text)
+        load0 = os.getloadavg()
         t0 = time.perf_counter()
         r = run_sweep(grid, Path(tmp) / "out", workers=workers, dask=dask, quiet=True)
         wall = time.perf_counter() - t0
     ok = sum(x["status"] == "ok" for x in r["rows"])
     return {"points": len(r["rows"]), "ok": ok, "workers": workers, "engine": dask or "process pool",
-            "wall_s": wall, "points_per_minute": 60.0 * len(r["rows"]) / wall}
+            "wall_s": wall, "points_per_minute": 60.0 * len(r["rows"]) / wall, "load_average_before": load0,
+            "load_average_after": os.getloadavg()}
 
 
 def main() -> int:
+    from fem.sweep.grid import DEFAULT_FEM
     from fem.sweep.run import SETTINGS
     from tacbase.atomic_output import atomic_write_json
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default=str(ROOT / "reports" / "fem_sweep" / "benchmark.json"))
-    ap.add_argument("--repeats", type=int, default=3, help="meshes per setting (fTetWild scatter)")
+    ap.add_argument("--seeds", type=int, default=5, help="mesher seeds of the sweep mesh")
+    ap.add_argument("--report-seeds", type=int, default=3, help="mesher seeds of the (slow) report mesh")
     ap.add_argument("--scaling-points", type=int, default=6, help="points of the scaling grid")
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster run")
     args = ap.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     load0 = os.getloadavg()
-    sweep = _gains(SETTINGS, _default_point(3.0, 1.0), args.repeats)
-    report = _gains({**SETTINGS, "envelope_rel": 1e-3}, _default_point(1.5, 0.5), args.repeats)
-    err = {k: abs(sweep[k]["mean"] - report[k]["mean"]) / report[k]["mean"]
-           for k in ("gain_fingertip_kpa_per_n", "gain_fingerpad_kpa_per_n")}
-    spread = {k: (report[k]["max"] - report[k]["min"]) / report[k]["mean"]
-              for k in ("gain_fingertip_kpa_per_n", "gain_fingerpad_kpa_per_n")}
+    sweep_mesh = {"edge_length_mm": DEFAULT_FEM["edge_length_mm"],
+                  "sensor_edge_length_mm": DEFAULT_FEM["sensor_edge_length_mm"],
+                  "envelope_rel": SETTINGS["envelope_rel"]}
+    profile = _profile(SETTINGS, sweep_mesh)
+    sweep = _gains(SETTINGS, sweep_mesh, list(range(args.seeds)))
+    old = _gains(SETTINGS, OLD_SWEEP_MESH, list(range(3)))
+    report = _gains(SETTINGS, REPORT_MESH, list(range(args.report_seeds)))
+    err, old_err = _errors(sweep, report), _errors(old, report)
+    reuse = _reuse(SETTINGS, ["tpu_95a", "pla", "dragon_skin_30"])
+    symbolic = _symbolic_reuse(SETTINGS, sweep_mesh)
     scaling = [_scaling(args.scaling_points, 1, None), _scaling(args.scaling_points, 2, None)]
     if not args.no_dask:
         scaling.append(_scaling(args.scaling_points, 2, "local"))
+    spread = {k: (report[k]["max"] - report[k]["min"]) / report[k]["mean"] for k in GAINS}
     out = {
         "command": "benchmarks/fem_sweep.py",
         "default_design": "FingertipDesign() with tpu_95a, unilateral contact, 11 loads 0-10 N",
-        "sweep_mesh": {"edge_length_mm": 3.0, "sensor_edge_length_mm": 1.0, "envelope_rel": SETTINGS["envelope_rel"],
-                       **sweep},
-        "report_mesh": {"edge_length_mm": 1.5, "sensor_edge_length_mm": 0.5, "envelope_rel": 1e-3, **report},
-        "gain_rel_error_sweep_vs_report_mesh": err,
+        "profile_one_point_cpu_s": profile,
+        "sweep_mesh": sweep,
+        "report_mesh": report,
+        "old_sweep_mesh": old,
+        "gain_rel_error_sweep_vs_report_mesh": {k: err[k]["worst"] for k in GAINS},
+        "gain_rel_error_detail": err,
+        "old_sweep_mesh_gain_rel_error": {k: old_err[k]["worst"] for k in GAINS},
         "report_mesh_run_to_run_spread": spread,
-        "meets_3_percent": all(v <= 0.03 for v in err.values()),
+        "meets_3_percent": all(err[k]["worst"] <= 0.03 for k in GAINS),
+        "seconds_per_point_one_core": sweep["cpu_s_per_point_median"],
+        "materials_sharing_one_mesh": reuse,
+        "symbolic_factorisation_reuse": symbolic,
         "scaling": scaling,
         "load_average_before": load0, "load_average_after": os.getloadavg(), "cpus": os.cpu_count(),
-        "note": "seconds per point = CAD build + mesh (one child process, single-threaded) + both load cases, "
-                "in one process, i.e. one core's work; wall times on a shared machine",
+        "note": "shared machine (2 cores, several engineers' jobs): wall times depend on the load recorded beside "
+                "them; seconds per point on one core are CPU seconds (this process + the mesher child). Errors are "
+                "per mesher seed against the report mesh's mean over its seeds.",
     }
     atomic_write_json(args.out, out)
-    print({"sweep_s_per_point": sweep["seconds_per_point_median"], "report_mesh_s": report["seconds_per_point_median"],
-           "gain_error": err, "report_spread": spread,
-           "points_per_minute": [(s["engine"], s["workers"], round(s["points_per_minute"], 2)) for s in scaling]})
+    print({"cpu_s_per_point": round(sweep["cpu_s_per_point_median"], 2), "worst_gain_error": out[
+        "gain_rel_error_sweep_vs_report_mesh"], "old_worst": out["old_sweep_mesh_gain_rel_error"],
+        "reuse_saving": round(reuse["saving"], 3), "symbolic_saving": round(symbolic["saving"], 3),
+        "points_per_minute": [(s["engine"], s["workers"], round(s["points_per_minute"], 2)) for s in scaling]})
     return 0
 
 

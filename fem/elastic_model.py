@@ -13,6 +13,11 @@ constrained dofs is factorised once with SuperLU (scipy ``splu``) and cached, so
 and every unilateral-contact iteration that returns to a known active set -- is one pair of
 triangular solves.
 
+Both bilinear forms are linear in the Lame parameters, ``a = 2 mu int eps:eps + lambda int div div`` (P2) and
+``A = 2 mu int eps:eps``, ``C = int p q / lambda`` (P2P1), so :class:`ElasticForms` assembles the
+material-free matrices of a mesh once and every material on that mesh (a design sweep's materials) is a
+linear combination of them, not a new assembly.
+
 Reactions are the consistent nodal forces ``r = K x - f`` (force the supports exert on the body).
 """
 
@@ -35,7 +40,6 @@ from skfem import (
     asm,
 )
 from skfem.helpers import ddot, div, sym_grad
-from skfem.models.elasticity import linear_elasticity
 
 from .boundary_patches import PatchedMesh
 from .errors import ConfigError, PatchError, SolverError
@@ -73,6 +77,72 @@ class Solution:
     constrained: np.ndarray
 
 
+@BilinearForm
+def _strain(u, v, w):
+    return 2.0 * ddot(sym_grad(u), sym_grad(v))
+
+
+@BilinearForm
+def _divergence(u, v, w):
+    return div(u) * div(v)
+
+
+@BilinearForm
+def _coupling(u, q, w):
+    return -q * div(u)
+
+
+@BilinearForm
+def _pressure_mass(p, q, w):
+    return p * q
+
+
+class ElasticForms:
+    """The material-free part of elasticity on one patched mesh: P2 bases and unit matrices, assembled on first use.
+
+    ``matrix(name)`` for ``strain`` (int 2 eps(u):eps(v), n_u x n_u), ``divergence`` (int div u div v),
+    ``coupling`` (-int q div u, n_p x n_u) and ``pressure_mass`` (int p q, n_p x n_p); ``assembly_s`` is the
+    time spent assembling them (s).
+    """
+
+    def __init__(self, patched: PatchedMesh):
+        t0 = time.perf_counter()
+        self.patched = patched
+        mesh = patched.mesh
+        # order 2 integrates every form here exactly on affine tets (grad P2 is P1, P1 x P1 = P2)
+        self.basis_u = Basis(mesh, ElementVector(ElementTetP2()), intorder=2)
+        self.basis_s = Basis(mesh, ElementTetP2(), quadrature=self.basis_u.quadrature)
+        self._basis_p = None
+        self._matrices: dict[str, sp.csr_matrix] = {}
+        self.assembly_s = time.perf_counter() - t0
+
+    @property
+    def basis_p(self) -> Basis:
+        """P1 pressure basis (Taylor-Hood)."""
+        if self._basis_p is None:
+            self._basis_p = Basis(self.patched.mesh, ElementTetP1(), quadrature=self.basis_u.quadrature)
+        return self._basis_p
+
+    def matrix(self, name: str) -> sp.csr_matrix:
+        """One unit matrix (see the class docstring), assembled once."""
+        if name not in self._matrices:
+            t0 = time.perf_counter()
+            if name == "strain":
+                m = asm(_strain, self.basis_u)
+            elif name == "divergence":
+                m = asm(_divergence, self.basis_u)
+            elif name == "coupling":
+                m = asm(_coupling, self.basis_u, self.basis_p)
+            elif name == "pressure_mass":
+                m = asm(_pressure_mass, self.basis_p)
+            else:
+                raise ConfigError(f"ElasticForms.matrix({name!r}); choose strain, divergence, coupling or "
+                                  "pressure_mass")
+            self._matrices[name] = m.tocsr()
+            self.assembly_s += time.perf_counter() - t0
+        return self._matrices[name]
+
+
 @dataclass(eq=False)
 class ElasticModel:
     """Assembled elasticity problem on a :class:`PatchedMesh`.
@@ -82,6 +152,8 @@ class ElasticModel:
         material: linear-elastic material.
         formulation: ``"auto"`` (P2P1 when nu >= 0.49, else P2), ``"P2"`` or ``"P2P1"``.
         solver: ``"auto"``, ``"pardiso"`` or ``"superlu"`` (see :mod:`fem.linear_solver`).
+        forms: the mesh's material-free matrices, shared by the models of several materials on one mesh
+            (made here when None).
     """
 
     patched: PatchedMesh
@@ -89,6 +161,7 @@ class ElasticModel:
     formulation: str = "auto"
     solver: str = "auto"
     timings: Timings = field(default_factory=Timings)
+    forms: ElasticForms | None = None
 
     def __post_init__(self) -> None:
         if self.formulation not in FORMULATIONS:
@@ -97,33 +170,23 @@ class ElasticModel:
             self.formulation = "P2P1" if self.material.needs_mixed_formulation else "P2"
         self.solver = available_solver(self.solver)
         t0 = time.perf_counter()
-        mesh = self.patched.mesh
-        # order 2 integrates every form here exactly on affine tets (grad P2 is P1, P1 x P1 = P2)
-        self.basis_u = Basis(mesh, ElementVector(ElementTetP2()), intorder=2)
-        self.basis_s = Basis(mesh, ElementTetP2(), quadrature=self.basis_u.quadrature)
+        if self.forms is None:
+            self.forms = ElasticForms(self.patched)
+        elif self.forms.patched is not self.patched:
+            raise ConfigError("ElasticModel: the shared forms belong to another mesh")
+        forms = self.forms
+        self.basis_u, self.basis_s = forms.basis_u, forms.basis_s
         lam, mu = self.material.lame_lambda_MPa, self.material.shear_modulus_MPa
         self.n_u = self.basis_u.N
         if self.formulation == "P2":
-            self.K = asm(linear_elasticity(lam, mu), self.basis_u).tocsr()
+            # = asm(skfem.models.elasticity.linear_elasticity(lam, mu)), as a combination of the unit forms
+            self.K = (mu * forms.matrix("strain") + lam * forms.matrix("divergence")).tocsr()
             self.n_p = 0
         else:
-            self.basis_p = Basis(mesh, ElementTetP1(), quadrature=self.basis_u.quadrature)
-
-            @BilinearForm
-            def deviatoric(u, v, w):
-                return 2.0 * mu * ddot(sym_grad(u), sym_grad(v))
-
-            @BilinearForm
-            def coupling(u, q, w):
-                return -q * div(u)
-
-            @BilinearForm
-            def compliance(p, q, w):
-                return p * q / lam
-
-            A = asm(deviatoric, self.basis_u)
-            B = asm(coupling, self.basis_u, self.basis_p)
-            C = asm(compliance, self.basis_p)
+            self.basis_p = forms.basis_p
+            A = mu * forms.matrix("strain")
+            B = forms.matrix("coupling")
+            C = forms.matrix("pressure_mass") / lam
             self.n_p = self.basis_p.N
             self.K = sp.bmat([[A, B.T], [B, -C]], format="csr")
         # scalar P2 dof j <-> vector dofs vec_of_scalar[j, :] (x, y, z components)
@@ -135,6 +198,7 @@ class ElasticModel:
             self.component[self.vec_of_scalar[:, c]] = c
         self.node_xyz = self.basis_s.doflocs.T  # (n_scalar, 3) P2 node positions
         self._lu_cache: dict[bytes, tuple[np.ndarray, object]] = {}
+        # includes the unit forms this model made the shared forms assemble, not those earlier models paid for
         self.timings.assembly_s += time.perf_counter() - t0
 
     # ------------------------------------------------------------------ geometry helpers

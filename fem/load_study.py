@@ -21,7 +21,7 @@ from fingertip_cad.fem_contract import LOAD_PATCHES, PANEL_PATCHES, SENSOR_PATCH
 from tacbase.progress import progress as progress_bar
 
 from .boundary_patches import PatchedMesh, transfer_patches
-from .elastic_model import ElasticModel
+from .elastic_model import ElasticForms, ElasticModel
 from .errors import ConfigError
 from .materials import PRESETS, Material, material_preset
 from .sensor_contact import CONTACT_MODES, SensorContact
@@ -51,6 +51,8 @@ class StudyConfig:
         mesh_timeout_s: hard limit for the mesher child process in s.
         mesh_envelope_rel: fTetWild surface envelope relative to the bounding-box diagonal; 1e-3 (the report)
             keeps the tet surface within ~0.03 mm of the CAD, 3e-3 meshes the fingertip ~4x faster (sweeps, tests).
+        mesh_seed: fTetWild seed (int >= 0) for a reproducible mesh, or None for the mesher's own random seeding
+            (see :attr:`fem.tet_mesher.MeshSettings.seed`).
     """
 
     material: str | Material = "tpu_95a"
@@ -66,6 +68,7 @@ class StudyConfig:
     solver: str = "auto"
     mesh_timeout_s: float = 180.0
     mesh_envelope_rel: float = 1e-3
+    mesh_seed: int | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.material, str) and self.material not in PRESETS:
@@ -78,7 +81,7 @@ class StudyConfig:
             raise ConfigError(f"StudyConfig.report_contact = {self.report_contact!r}; choose one of "
                               f"{CONTACT_MODES}")
         MeshSettings(edge_length_mm=self.edge_length_mm, timeout_s=self.mesh_timeout_s,
-                     envelope_rel=self.mesh_envelope_rel)  # validates all three
+                     envelope_rel=self.mesh_envelope_rel, seed=self.mesh_seed)  # validates all four
         if self.sensor_edge_length_mm is not None and not self.sensor_edge_length_mm > 0:
             raise ConfigError(f"StudyConfig.sensor_edge_length_mm = {self.sensor_edge_length_mm!r}; need > 0 mm "
                               "or None")
@@ -153,35 +156,44 @@ def mesh_settings(surface: SurfaceModel, cfg: StudyConfig) -> MeshSettings:
         refinement = LocalRefinement(tuple(float(c) for c in centre), 1.2 * radius,
                                      min(cfg.sensor_edge_length_mm, cfg.edge_length_mm))
     return MeshSettings(edge_length_mm=cfg.edge_length_mm, timeout_s=cfg.mesh_timeout_s,
-                        envelope_rel=cfg.mesh_envelope_rel, refinement=refinement)
+                        envelope_rel=cfg.mesh_envelope_rel, refinement=refinement, seed=cfg.mesh_seed)
 
 
 def build_model(surface: SurfaceModel, cfg: StudyConfig, tet: TetMesh | None = None,
-                ) -> tuple[PatchedMesh, ElasticModel, float]:
-    """Mesh (unless ``tet`` is given), transfer patches and assemble; returns the mesh-stage time too."""
+                forms: ElasticForms | None = None) -> tuple[PatchedMesh, ElasticModel, float]:
+    """Mesh (unless ``tet`` or ``forms`` is given), transfer patches and assemble; returns the mesh-stage time too.
+
+    ``forms`` (from an earlier study on the same mesh, e.g. another material) carries the patched mesh and its
+    material-free matrices, so nothing is meshed, transferred or assembled again.
+    """
     t0 = time.perf_counter()
-    if tet is None:
-        tet = tetrahedralize(surface.vertices_mm, surface.faces, mesh_settings(surface, cfg))
-    required = (cfg.sensor_patch, *LOAD_MODES, *cfg.support_patches)
-    patched = transfer_patches(surface, tet, required=required)
+    if forms is not None:
+        patched = forms.patched
+    else:
+        if tet is None:
+            tet = tetrahedralize(surface.vertices_mm, surface.faces, mesh_settings(surface, cfg))
+        required = (cfg.sensor_patch, *LOAD_MODES, *cfg.support_patches)
+        patched = transfer_patches(surface, tet, required=required)
     mesh_s = time.perf_counter() - t0
-    model = ElasticModel(patched, cfg.material_obj, formulation=cfg.formulation, solver=cfg.solver)
+    model = ElasticModel(patched, cfg.material_obj, formulation=cfg.formulation, solver=cfg.solver, forms=forms)
     return patched, model, mesh_s
 
 
 def run_study(surface: SurfaceModel, cfg: StudyConfig | None = None, progress: bool = True,
               keep_fields: bool = True, load_modes: tuple[str, ...] = LOAD_MODES,
               contact_modes: tuple[str, ...] = CONTACT_MODES, loads_N=None,
-              tet: TetMesh | None = None) -> StudyResult:
+              tet: TetMesh | None = None, forms: ElasticForms | None = None) -> StudyResult:
     """Mesh ``surface`` and run every (load patch, contact mode, load) case.
 
     ``loads_N`` overrides ``cfg.loads_N`` (the convergence study only needs the largest load);
-    ``tet`` is a mesh made beforehand with :func:`mesh_settings` (e.g. several sizes concurrently).
+    ``tet`` is a mesh made beforehand with :func:`mesh_settings` (e.g. several sizes concurrently);
+    ``forms`` is ``result.model.forms`` of an earlier study on the same mesh (another material): its mesh and
+    material-free matrices are reused (see :func:`build_model`).
     """
     cfg = cfg or StudyConfig()
     t_start = time.perf_counter()
-    patched, model, mesh_s = build_model(surface, cfg, tet)
-    if tet is not None:
+    patched, model, mesh_s = build_model(surface, cfg, tet, forms)
+    if tet is not None and forms is None:
         mesh_s += tet.mesh_time_s
     sensor = SensorFace(model, cfg.sensor_patch)
     support = model.patch_dofs(list(cfg.support_patches))

@@ -83,6 +83,9 @@ class MeshSettings:
         stop_energy: fTetWild AMIPS energy at which optimisation stops (> 3, lower = better tets).
         refinement: optional finer size in a ball (fTetWild background sizing field; other backends
             ignore it).
+        seed: fTetWild's random seed (int >= 0), or None for its own seeding from ``std::random_device`` (a
+            different mesh every run). A seeded mesh is reproducible (see :mod:`fem.mesher_seed`; needs a C
+            compiler, else the mesh is unseeded and :attr:`TetMesh.seeded` is False). Other backends ignore it.
     """
 
     edge_length_mm: float = 2.0
@@ -92,6 +95,7 @@ class MeshSettings:
     threads: int = 1
     stop_energy: float = 10.0
     refinement: LocalRefinement | None = None
+    seed: int | None = None
 
     def __post_init__(self) -> None:
         if not self.edge_length_mm > 0:
@@ -106,6 +110,9 @@ class MeshSettings:
             raise ConfigError(f"MeshSettings.threads = {self.threads!r}; need an integer >= 1")
         if not self.stop_energy > 3:
             raise ConfigError(f"MeshSettings.stop_energy = {self.stop_energy!r}; need > 3")
+        if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, int)
+                                      or not 0 <= self.seed < 2**63):
+            raise ConfigError(f"MeshSettings.seed = {self.seed!r}; need None or an integer >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,6 +125,7 @@ class TetMesh:
         quality: (n_tets,) radius ratio 3 r_in / R_circ in (0, 1].
         settings: the settings that produced it.
         mesh_time_s: wall time of the mesher including the child process start.
+        seeded: True when the mesher ran with ``settings.seed`` (the mesh is reproducible).
     """
 
     points_mm: np.ndarray
@@ -125,6 +133,7 @@ class TetMesh:
     quality: np.ndarray
     settings: MeshSettings
     mesh_time_s: float
+    seeded: bool = False
 
     @property
     def min_quality(self) -> float:
@@ -227,6 +236,11 @@ def _background_sizing(vertices: np.ndarray, s: MeshSettings):
 
 
 def _mesh_ftetwild(vertices: np.ndarray, faces: np.ndarray, s: MeshSettings):
+    seeded = False
+    if s.seed is not None:  # before the extension is loaded, so that it binds to the seeded device
+        from .mesher_seed import seed_random_device
+
+        seeded, _ = seed_random_device(s.seed, os.getcwd())
     ext = _load_ftetwild_extension()
     bg_v, bg_t, bg_val = _background_sizing(np.asarray(vertices, float), s)
     points, tets = ext.tetrahedralize_mesh(
@@ -247,7 +261,11 @@ def _mesh_ftetwild(vertices: np.ndarray, faces: np.ndarray, s: MeshSettings):
         False,  # disable_filtering
         bg_v, bg_t, bg_val,
     )
-    return points, tets
+    if seeded:
+        from .mesher_seed import seed_calls
+
+        seeded = seed_calls() > 0  # fTetWild really drew from the seeded device
+    return points, tets, seeded
 
 
 def _mesh_tetgen(vertices: np.ndarray, faces: np.ndarray, s: MeshSettings):  # optional, AGPL-3.0
@@ -259,7 +277,7 @@ def _mesh_tetgen(vertices: np.ndarray, faces: np.ndarray, s: MeshSettings):  # o
     # regular tet of edge h has volume h^3 / (6 sqrt 2)
     nodes, elems = tg.tetrahedralize(order=1, mindihedral=15, minratio=1.5,
                                      maxvolume=s.edge_length_mm**3 / (6 * np.sqrt(2)), quiet=True)[:2]
-    return nodes, elems
+    return nodes, elems, False
 
 
 def _mesh_gmsh(vertices: np.ndarray, faces: np.ndarray, s: MeshSettings):  # optional, GPL-2.0+
@@ -286,7 +304,7 @@ def _mesh_gmsh(vertices: np.ndarray, faces: np.ndarray, s: MeshSettings):  # opt
         _, elem = gmsh.model.mesh.getElementsByType(4)
         lookup = np.zeros(int(ntags.max()) + 1, dtype=np.int64)
         lookup[ntags.astype(np.int64)] = np.arange(len(ntags))
-        return coords.reshape(-1, 3), lookup[elem.astype(np.int64)].reshape(-1, 4)
+        return coords.reshape(-1, 3), lookup[elem.astype(np.int64)].reshape(-1, 4), False
     finally:
         gmsh.finalize()
 
@@ -295,6 +313,7 @@ _BACKEND_FUNCS = {"ftetwild": _mesh_ftetwild, "tetgen": _mesh_tetgen, "gmsh": _m
 
 
 def _mesh_in_child(vertices: np.ndarray, faces: np.ndarray, settings: MeshSettings):
+    """(points, tets, seeded) of one backend run."""
     return _BACKEND_FUNCS[settings.backend](vertices, faces, settings)
 
 
@@ -443,13 +462,13 @@ def tetrahedralize_many(vertices_mm: np.ndarray, faces: np.ndarray, settings: li
     out = []
     try:
         for s, child in zip(settings, children):
-            points, tets = child.result()
+            points, tets, seeded = child.result()
             points, tets = _clean(points, tets)
             q = radius_ratio(points, tets)
             if q.min() <= 1e-8:
                 raise MesherError(f"tet mesher '{s.backend}' produced a degenerate tetrahedron "
                                   f"(radius ratio {q.min():.3g})")
-            out.append(TetMesh(points, tets, q, s, time.perf_counter() - t0))
+            out.append(TetMesh(points, tets, q, s, time.perf_counter() - t0, seeded=bool(seeded)))
     finally:
         for child in children:
             child.kill()

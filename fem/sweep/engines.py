@@ -27,39 +27,50 @@ def _worker_died(task: dict, why: str) -> dict:
     return {"rows": [_row(pid, p, "failed", why) for pid, p in task["points"]], "verification": None}
 
 
-def run_local(tasks: Sequence[dict], workers: int, on_result: Callable[[dict], None]) -> None:
-    """Run `tasks` on `workers` spawned processes. A worker that dies fails the tasks it was running only;
-    the pool is rebuilt for the rest."""
-    pending = list(tasks)
-    while pending:
-        broken = False
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-        try:
-            futures = {}
-            queue = list(pending)
-            # keep at most `workers` tasks in flight, so a dying worker can only take those with it
-            while queue or futures:
-                while queue and len(futures) < workers:
-                    t = queue.pop(0)
-                    futures[ex.submit(evaluate_task, t)] = t
-                done, _ = wait(futures, return_when=FIRST_COMPLETED)
-                for f in done:
-                    t = futures.pop(f)
-                    try:
-                        on_result(f.result())
-                    except BrokenProcessPool:
-                        broken = True
-                        on_result(_worker_died(t, "worker process died (killed or crashed) while solving"))
-                    pending.remove(t)
-                if broken:
-                    for t in futures.values():  # in flight with the dead worker: fail them too
-                        on_result(_worker_died(t, "worker process died (killed or crashed) while solving"))
-                        pending.remove(t)
-                    break
-        except BaseException:  # Ctrl-C or a bug: do not wait for running tasks; finished rows are stored
-            ex.shutdown(wait=False, cancel_futures=True)
-            raise
-        ex.shutdown(wait=not broken, cancel_futures=True)
+def _run_pool(queue: list[dict], workers: int, on_result: Callable[[dict], None], task_fn: Callable) -> list[dict]:
+    """Run the tasks of `queue` (popped as they start) on a fresh pool of `workers` spawned processes until the
+    queue is empty or a worker dies; returns the tasks that had not finished when it died (empty if none did)."""
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    futures: dict = {}
+    try:
+        # keep at most `workers` tasks in flight, so a dying worker can only take those with it
+        while queue or futures:
+            while queue and len(futures) < workers:
+                t = queue.pop(0)
+                futures[ex.submit(task_fn, t)] = t
+            done, _ = wait(futures, return_when=FIRST_COMPLETED)
+            broken = False
+            for f in done:
+                try:
+                    result = f.result()
+                except BrokenProcessPool:
+                    broken = True
+                    continue
+                on_result(result)
+                futures.pop(f)
+            if broken:  # every unfinished future of a broken pool fails the same way, whichever task killed it
+                ex.shutdown(wait=False, cancel_futures=True)
+                return list(futures.values())
+    except BaseException:  # Ctrl-C or a bug: do not wait for running tasks; finished rows are stored
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+    return []
+
+
+def run_local(tasks: Sequence[dict], workers: int, on_result: Callable[[dict], None],
+              task_fn: Callable[[dict], dict] = evaluate_task) -> None:
+    """Run `tasks` on `workers` spawned processes (``task_fn``: the module-level function a worker runs).
+
+    A worker that dies (killed, out of memory, a native crash) breaks the whole pool, and the pool cannot say
+    which of its tasks did it; so the tasks in flight then are run again one at a time, each in its own
+    process, and only a task that kills its worker again fails. The rest of the queue goes on in a new pool.
+    """
+    queue = list(tasks)
+    while queue:
+        for t in _run_pool(queue, workers, on_result, task_fn):
+            if _run_pool([t], 1, on_result, task_fn):
+                on_result(_worker_died(t, "worker process died (killed or crashed) while solving"))
 
 
 def run_dask(tasks: Sequence[dict], address: str, workers: int, on_result: Callable[[dict], None]) -> None:

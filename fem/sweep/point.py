@@ -1,8 +1,11 @@
 """One sweep task: a geometry (CAD fields + mesh size) and its materials -> one result row per point.
 
 Runs in a worker process (local pool or Dask). The CAD is built and checked once, written through the
-CAD->FEM contract files and read back, meshed once in a killable child (hard time limit), and solved for the
-fingertip and fingerpad loads with unilateral sensor contact for every material of the task. A design the CAD
+CAD->FEM contract files and read back, meshed once in a killable child (hard time limit, seeded so the mesh
+is reproducible), and solved for the fingertip and fingerpad loads with unilateral sensor contact for every
+material of the task: the patch transfer and the material-free matrices are made once per task and shared by its
+materials (:class:`fem.elastic_model.ElasticForms`), and each material's stiffness is factorised once for both
+load cases and every contact iteration. A design the CAD
 refuses, or one whose load lifts the column off the sensor, is ``infeasible`` with its reason; a mesher or solver
 problem is ``failed`` with its message; neither stops the sweep.
 """
@@ -34,7 +37,7 @@ RESULT_COLUMNS = (
     "gain_fingertip_kpa_per_n", "gain_fingertip_p95_kpa_per_n", "gain_fingerpad_kpa_per_n",
     "gain_fingerpad_p95_kpa_per_n", "gain_ratio", "r2_min", "load_fraction_fingertip", "load_fraction_fingerpad",
     "max_displacement_mm", "strain_p95", "small_strain", "panel_lateral_mm", "clearance_gap_mm", "gap_open",
-    "contact_body_volume_mm3", "contact_body_mass_g", "min_wall_mm", "mesh_tets", "mesh_nodes",
+    "contact_body_volume_mm3", "contact_body_mass_g", "min_wall_mm", "mesh_tets", "mesh_nodes", "mesh_seeded",
     "cad_s", "mesh_s", "solve_s", "seconds", "worker",
 )
 SMALL_STRAIN_LIMIT = 0.1  # largest displacement / smallest body dimension, as the report's check
@@ -53,7 +56,7 @@ def _study_config(fem: dict, settings: dict) -> StudyConfig:
     return StudyConfig(material=fem["material"], edge_length_mm=float(fem["edge_length_mm"]),
                        sensor_edge_length_mm=hs, n_steps=int(settings["n_steps"]),
                        max_load_N=float(settings["max_load_n"]), mesh_envelope_rel=float(settings["envelope_rel"]),
-                       mesh_timeout_s=float(settings["mesh_timeout_s"]))
+                       mesh_timeout_s=float(settings["mesh_timeout_s"]), mesh_seed=settings.get("mesh_seed"))
 
 
 def _results(res, design: FingertipDesign, body_report) -> dict:
@@ -82,6 +85,7 @@ def _results(res, design: FingertipDesign, body_report) -> dict:
         "contact_body_mass_g": body_report.volume_mm3 * 1e-3 * density if density else None,
         "min_wall_mm": body_report.min_wall_mm,
         "mesh_tets": int(res.patched.tet.tets.shape[0]), "mesh_nodes": int(res.patched.tet.points_mm.shape[0]),
+        "mesh_seeded": bool(res.patched.tet.seeded),
     }
 
 
@@ -130,13 +134,15 @@ def evaluate_task(task: dict) -> dict:
     except FemError as exc:
         return {"rows": [_row(pid, p, "failed", f"{type(exc).__name__}: {exc}", cad_s=cad_s,
                               seconds=time.perf_counter() - t0) for pid, p in points], "verification": None}
-    rows, verification = [], None
+    rows, verification, forms = [], None, None
     for pid, p in points:
         ts = time.perf_counter()
         _, fem = split_point(p)
         try:
             cfg = dataclasses.replace(cfg0, material=fem["material"])
-            res = run_study(surface, cfg, progress=False, keep_fields=False, contact_modes=("unilateral",), tet=tet)
+            res = run_study(surface, cfg, progress=False, keep_fields=False, contact_modes=("unilateral",), tet=tet,
+                            forms=forms)
+            forms = res.model.forms  # the next material on this mesh reuses the transfer and unit matrices
             values = _results(res, design, body)
             if task.get("verify") and verification is None:
                 verification = _verification(res)

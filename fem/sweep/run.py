@@ -20,8 +20,11 @@ from .engines import run_dask, run_local
 from .grid import check_size, geometry_key, load_grid, point_hash, split_point
 from .point import RESULT_COLUMNS
 
-# the study every point runs; part of the point hash, so changing it re-runs every point
-SETTINGS = {"n_steps": 11, "max_load_n": 10.0, "envelope_rel": 3e-3, "mesh_timeout_s": 120.0}
+# the study every point runs; part of the point hash, so changing it re-runs every point. The sweep mesh (3 mm,
+# 1 mm at the sensor: fem.sweep.grid.DEFAULT_FEM) with a 2e-3 fTetWild envelope is within 2 % of the report mesh's
+# gains on the default design over mesher seeds 0-2, where a 3e-3 envelope was up to 5.4 % off
+# (benchmarks/fem_sweep.py -> reports/fem_sweep/benchmark.json); seed 0 makes every mesh reproducible.
+SETTINGS = {"n_steps": 11, "max_load_n": 10.0, "envelope_rel": 2e-3, "mesh_timeout_s": 120.0, "mesh_seed": 0}
 
 
 def _tasks(todo: list[tuple[str, dict]], verify: bool) -> list[dict]:
@@ -127,7 +130,8 @@ def run_sweep(grid_path: str | Path, out: str | Path, *, workers: int | None = N
     store.write_tables(out, rows, columns)
     verification = json.loads(verification_path.read_text()) if verification_path.exists() else None
     meta = {"grid": str(grid_path), "engine": f"dask ({dask})" if dask else f"local process pool ({workers} workers)",
-            "mesh": f"{SETTINGS['envelope_rel']:g} envelope, default 3 mm edge / 1 mm at the sensor unless swept",
+            "mesh": f"{SETTINGS['envelope_rel']:g} envelope, mesher seed {SETTINGS['mesh_seed']}, default 3 mm edge / "
+                    "1 mm at the sensor unless swept",
             "max_load_n": SETTINGS["max_load_n"], "verification": verification}
     best = summary.ranked(rows, obj)
     summary.write_markdown(out, summary.render_markdown(rows, params, obj, max(top, 10), meta))

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from fem.errors import ConfigError, MesherError, MesherTimeoutError
-from fem.tet_mesher import MeshSettings, run_in_child, tetrahedralize
+from fem.tet_mesher import MeshSettings, run_in_child, tetrahedralize, tetrahedralize_many
 from fem.tet_quality import radius_ratio, signed_volumes
 
 
@@ -32,6 +32,15 @@ def test_box_mesh_is_positive_and_conserves_volume():
         assert abs(vol.sum() - 1000.0) / 1000.0 < 2e-3  # fTetWild envelope 1e-3 of the diagonal
         assert m.min_quality > 0.05
     assert fine.tets.shape[0] > 1.8 * coarse.tets.shape[0]  # mesh size parameter acts
+
+
+def test_a_seeded_mesh_is_reproducible():
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=8.0)
+    settings = MeshSettings(edge_length_mm=2.0, envelope_rel=3e-3, seed=3)
+    a, b = tetrahedralize_many(sphere.vertices, sphere.faces, [settings, settings])  # two fresh child processes
+    if not (a.seeded and b.seeded):
+        pytest.skip("no C compiler for the mesher seed shim: meshes are unseeded")
+    assert np.array_equal(a.tets, b.tets) and np.array_equal(a.points_mm, b.points_mm)
 
 
 def test_radius_ratio_of_regular_tet_is_one():

@@ -1,7 +1,10 @@
-"""The design sweep: grid validation before any work, a small run end to end, resume, a hung mesher failing only
-its point, and the Dask LocalCluster giving the same rows as the process pool."""
+"""The design sweep: grid validation before any work, a small run end to end, resume, a hung mesher or a dying
+worker failing only its point, Ctrl-C keeping finished rows, and the Dask LocalCluster giving the same rows as the
+process pool."""
 
+import functools
 import json
+import os
 
 import pytest
 
@@ -137,6 +140,66 @@ def test_hung_mesher_fails_only_its_point():
     assert status["bad"][0] == "infeasible"
 
 
+# three points the CAD refuses (fast: no mesh, no solve), one task each
+REFUSED_GRID = "[cad.body]\npad_thickness_mm = [1.0, 1.5, 2.0]\n[fem]\nmaterial = [\"tpu_95a\"]\n"
+
+
+def _evaluate_or_die(task):
+    """A worker's task function whose process dies outright (no exception, no cleanup) on the 1.5 mm pad."""
+    if any(p.get("body.pad_thickness_mm") == 1.5 for _, p in task["points"]):
+        os._exit(7)
+    return engines.evaluate_task(task)
+
+
+def _rows_by_pad(out):
+    return {r["body.pad_thickness_mm"]: r for r in store.read_rows(out).values()}
+
+
+def test_dying_worker_fails_only_its_point_and_a_rerun_resumes(tmp_path, monkeypatch, capsys):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(REFUSED_GRID)
+    out = tmp_path / "out"
+    # the parent's engine runs the dying task function in its spawned workers (imported there by name)
+    monkeypatch.setattr("fem.sweep.run.run_local", functools.partial(engines.run_local, task_fn=_evaluate_or_die))
+    assert main(["sweep", "--grid", str(grid), "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    rows = _rows_by_pad(out)
+    assert rows[1.5]["status"] == "failed" and "worker process died" in rows[1.5]["error"]
+    # the other points -- one of them in flight beside the dying one -- finished normally
+    assert rows[1.0]["status"] == rows[2.0]["status"] == "infeasible"
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "points").iterdir()}
+    monkeypatch.undo()
+    capsys.readouterr()
+    assert main(["sweep", "--grid", str(grid), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    assert "1 solved now" in capsys.readouterr().out  # only the failed point ran again
+    rows = _rows_by_pad(out)
+    assert rows[1.5]["status"] == "infeasible"
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "points").iterdir()}
+    assert {k: v for k, v in after.items() if k in before and rows[1.5]["point_id"] not in k} == {
+        k: v for k, v in before.items() if rows[1.5]["point_id"] not in k}
+
+
+def test_ctrl_c_keeps_finished_rows_and_the_rerun_completes(tmp_path, monkeypatch, capsys):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(REFUSED_GRID)
+    out = tmp_path / "out"
+    real_write = store.write_row
+
+    def write_then_interrupt(o, row):
+        real_write(o, row)
+        raise KeyboardInterrupt  # as Ctrl-C arriving right after the first row was stored
+
+    monkeypatch.setattr(store, "write_row", write_then_interrupt)
+    assert main(["sweep", "--grid", str(grid), "--out", str(out), "--workers", "1", "--quiet"]) == 130
+    kept = store.read_rows(out)
+    assert len(kept) == 1 and next(iter(kept.values()))["status"] == "infeasible"
+    assert not (out / "sweep.parquet").exists()  # no tables from a half-run sweep
+    monkeypatch.undo()
+    capsys.readouterr()
+    assert main(["sweep", "--grid", str(grid), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    assert "2 solved now" in capsys.readouterr().out
+    assert len(store.read_rows(out)) == 3 and (out / "sweep.parquet").exists()
+
+
 def test_dask_local_cluster_gives_the_same_rows(small_sweep, tmp_path):
     distributed = pytest.importorskip("distributed")
     grid, out = small_sweep
@@ -155,8 +218,10 @@ def test_dask_local_cluster_gives_the_same_rows(small_sweep, tmp_path):
         assert (a["status"], a["error"], a["body.pad_thickness_mm"]) == (b["status"], b["error"],
                                                                           b["body.pad_thickness_mm"])
         if a["status"] == "ok":
-            # fTetWild is not bit-reproducible, so two meshes of one point differ by a few percent
-            for key in ("gain_fingertip_kpa_per_n", "gain_fingerpad_kpa_per_n"):
-                assert b[key] == pytest.approx(a[key], rel=0.15), key
+            # a seeded mesh is the same mesh in any engine, so the numbers agree to round-off; unseeded (no C
+            # compiler for the seed shim) two fTetWild meshes of one point differ by a few percent
+            rel = 1e-9 if a["mesh_seeded"] and b["mesh_seeded"] else 0.15
+            for key in ("gain_fingertip_kpa_per_n", "gain_fingerpad_kpa_per_n", "mesh_tets"):
+                assert b[key] == pytest.approx(a[key], rel=rel), key
     assert point_hash({"body.pad_thickness_mm": 6.0}, SETTINGS) != point_hash({"body.pad_thickness_mm": 6.0},
                                                                               {**SETTINGS, "n_steps": 12})
