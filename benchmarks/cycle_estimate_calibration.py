@@ -44,10 +44,42 @@ def _image(d_model: int, n_layers: int, d_state: int):
     return quantize_encoder(enc, calibration_ranges(enc, tactile_streams(2, 600, 1, seed=0)))
 
 
+def _budget_sweep_check(path: Path, coeffs: dict) -> dict | None:
+    """The fitted nominal estimate against every measured row of a budget report: {profile: {"max_abs_relative_error",
+    "worst": [d_model, n_layers], "rows": [[d_model, n_layers, emulated, estimate], ...]}}; None without the file."""
+    import json
+
+    from firmware_sim.cycle_estimate import features
+    from tacmamba.config import EncoderConfig
+
+    if not path.is_file():
+        return None
+    rows = json.loads(path.read_text())["rows"]
+    out: dict = {}
+    for r in rows:
+        # emulated rows, and the ESP32-S3 rows the budget models from the emulated ARMv7E-M counts (instructions set)
+        if r["profile"] not in coeffs or not (r.get("source") == "emulator" or r.get("instructions")):
+            continue
+        cfg = EncoderConfig(d_model=int(r["d_model"]), n_layers=int(r["n_layers"]))
+        header = {"d_model": cfg.d_model, "n_layers": cfg.n_layers, "d_state": cfg.d_state, "d_conv": cfg.d_conv,
+                  "n_channels": cfg.n_channels, "d_inner": cfg.d_inner, "dt_rank": cfg.dt_rank_resolved}
+        x = [*features(header).values(), 1.0]
+        est = float(sum(w * v for w, v in zip(coeffs[r["profile"]]["nominal"], x)))
+        p = out.setdefault(r["profile"], {"max_abs_relative_error": 0.0, "worst": None, "rows": []})
+        p["rows"].append([r["d_model"], r["n_layers"], float(r["kernel_cycles"]), est])
+        err = abs(est / float(r["kernel_cycles"]) - 1.0)
+        if err > p["max_abs_relative_error"]:
+            p["max_abs_relative_error"], p["worst"] = err, [r["d_model"], r["n_layers"]]
+    return {"budget_report": str(path), "profiles": out}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("reports/cycle_estimate_calibration.json"))
     ap.add_argument("--ticks", type=int, default=6)
+    ap.add_argument("--budget-json", type=Path, default=Path("reports/firmware_budget.json"),
+                    help="a `firmware_sim budget` report whose emulated rows the fitted estimate is checked against "
+                         "(skipped when missing)")
     args = ap.parse_args()
 
     from firmware_sim.budget import measure_kernel, probe_stream
@@ -85,13 +117,23 @@ def main() -> int:
             w, *_ = np.linalg.lstsq(X, y, rcond=None)
             coeffs[name][b] = [float(v) for v in w]
             residual[name][b] = float(np.max(np.abs(X @ w - y) / y))
+    check = _budget_sweep_check(args.budget_json, coeffs)
+    import os
+
     atomic_write_json(args.out, {"command": "python benchmarks/cycle_estimate_calibration.py", "ticks": args.ticks,
                                  "feature_names": [*points[0]["features"], "1"], "coefficients": coeffs,
                                  "max_relative_residual": residual, "points": points,
-                                 "seconds": round(time.time() - t0, 1)})
+                                 "budget_sweep_check": check,
+                                 "seconds": round(time.time() - t0, 1), "load_avg": list(os.getloadavg()),
+                                 "machine": "shared 2-core machine; cycles are emulator counts x the cycle table, "
+                                            "seconds is wall time"})
     print(f"wrote {args.out}")
     for name in PROFILES:
         print(f"    {name!r}: {coeffs[name]!r},  # max rel. residual {residual[name]}")
+    if check:
+        for name, p in check["profiles"].items():
+            print(f"budget sweep {name}: estimate within {100 * p['max_abs_relative_error']:.1f} % of the emulator "
+                  f"(worst d_model, n_layers = {p['worst']})")
     return 0
 
 

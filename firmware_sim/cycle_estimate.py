@@ -17,7 +17,9 @@ from .errors import FirmwareSimError
 
 SOURCE = "estimate"
 # profile -> bound -> [a per MAC, b per state element, c per (layer x d_model), d]; see the module docstring.
-# Measured 93.0 s, 6 ticks per size, sizes in reports/cycle_estimate_calibration.json (optimized kernel).
+# Measured 33.2 s, 6 ticks per size, sizes in reports/cycle_estimate_calibration.json (optimized kernel);
+# the fit's nominal estimate is within 10.2 % of every measured row of reports/firmware_budget.json
+# (budget_sweep_check).
 COEFFICIENTS: dict[str, dict[str, list[float]]] = {
     "cortex-m4f-168": {
         "nominal": [4.62087, 50.1392, 572.206, 7379.77],
