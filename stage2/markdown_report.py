@@ -44,6 +44,9 @@ def _targets(task: str, hz: int, rows: list[dict], meta: dict) -> list[str]:
         if eff.get("reached_phase_uniform") and not eff.get("reached_uniform") and last:
             text += (f"; uniform does not reach 80 % within {last} steps, so the ratio is > "
                      f"{last / eff['steps_phase_uniform']:.2f}")
+        if eff.get("reached_uniform") and not eff.get("reached_phase_uniform") and last:
+            text += (f"; phase-uniform does not reach 80 % within {last} steps, so the ratio is < "
+                     f"{eff['steps_uniform'] / last:.2f}")
         out.append(text + "; paper: about 2.5")
     vis = sorted((r for r in rows if r["variant"] == "vision_only"), key=lambda r: r["train_steps"])
     if vis:

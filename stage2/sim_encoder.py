@@ -42,8 +42,8 @@ def sim_pools(demos: ExpertDemos, seed: int) -> tuple[Pool, Pool]:
     short = SHORT_PER_DEMO windows of SHORT_TICKS ticks per stream at seeded starts (counts relative to the
     window's first tick: the encoder starts from rest there)."""
     # the streams rest after ``done``: the long windows end a second after the longest demonstration's last decision
-    L = min(demos.force.shape[1], int(demos.steps.max()) * demos.ticks_per_step + 100)
-    L = max(L, SHORT_TICKS)
+    L = min(demos.force.shape[1], max(int(demos.steps.max()) * demos.ticks_per_step + 100, SHORT_TICKS))
+    short_ticks = min(SHORT_TICKS, L)    # a 10 Hz recording can be shorter than the usual short window
     force, count = demos.force[:, :L], demos.tick_count[:, :L]
     phase = np.clip(demos.tick_phase[:, :L], 0, N_PHASES - 1)
     long = Pool(force[..., None].astype(np.float32), count.astype(np.int64), phase.astype(np.int64),
@@ -53,12 +53,12 @@ def sim_pools(demos: ExpertDemos, seed: int) -> tuple[Pool, Pool]:
     for b in range(force.shape[0]):
         end = min(L, int(demos.steps[b]) * demos.ticks_per_step + 200)   # mostly the active part
         for _ in range(SHORT_PER_DEMO):
-            st = int(rng.integers(0, max(1, end - SHORT_TICKS)))
-            st = min(st, L - SHORT_TICKS)
+            st = int(rng.integers(0, max(1, end - short_ticks)))
+            st = min(st, L - short_ticks)
             base = count[b, st - 1] if st > 0 else 0
-            xs.append(force[b, st:st + SHORT_TICKS])
-            cs.append(count[b, st:st + SHORT_TICKS] - base)
-            ps.append(phase[b, st:st + SHORT_TICKS])
+            xs.append(force[b, st:st + short_ticks])
+            cs.append(count[b, st:st + short_ticks] - base)
+            ps.append(phase[b, st:st + short_ticks])
     xs = np.stack(xs)
     short = Pool(xs[..., None].astype(np.float32), np.stack(cs).astype(np.int64), np.stack(ps).astype(np.int64),
                  _segments(xs))
@@ -71,7 +71,7 @@ def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int,
     demos = record_expert_demos(task, n_demos, seed + 100)
     short, long = sim_pools(demos, seed)
     L = long.force.shape[1]
-    cfg = TrainConfig(task=task.name, window_ticks=max(500, L), short_window_ticks=SHORT_TICKS,
+    cfg = TrainConfig(task=task.name, window_ticks=max(500, L), short_window_ticks=max(500, short.force.shape[1]),
                       n_short_episodes=len(short), n_train_episodes=len(long),
                       stage1_steps=stage1_steps, stage2_steps=readout_steps,
                       short_steps=int(round(0.7 * readout_steps)), n_count=N_COUNT, seed=seed,
