@@ -8,6 +8,12 @@ it), every integer section of the image as a const array, the per-layer pointer 
 constant trip counts). Only integer sections are emitted: the float `*.scale` sections stay on the host, so
 no float can reach the tick path. The image is validated first (integer_step.image_layout.validate_image).
 
+Besides the image's sections it emits tables derived from them for the optimized kernel (the same integers,
+rearranged or combined exactly): one record per SSM state element (A.q, ssm.bm, y.m, the packed shifts and the
+rounding constant of the state update), each row's largest A.q, the (X[j], X[j+1] - X[j]) slopes of lut.exp2 and
+dt_proj.b x dt_proj.m; and TM_* flags for every bound the optimized code relies on (requantisation shifts in
+33..62, 32-bit accumulators, ...), each checked here on the image so that an image outside it builds the general path.
+
 Accumulator widths are chosen from the sizes: an int8 x int16 dot product over n terms is bounded by
 n * 127 * 32768, which fits int32 for n <= 515; then the requantisation is one 32 x 32 -> 64 multiply.
 Larger sizes fall back to int64 accumulators. Both give the same integers (no overflow either way).

@@ -1,4 +1,5 @@
-/* TacMamba integer step, plain C99: integer_step/QUANTIZATION.md (spec_version 1) section 5.
+/* TacMamba integer step in C99 (GCC inline assembly only in the optimized Arm builds): integer_step/QUANTIZATION.md
+ * (spec_version 1) section 5.
  *
  * One tick: streaming RevIN (5.1) -> embedding (5.2) -> n_layers x Mamba block (5.3, Eq. 2 of the
  * paper: h_t = exp(Delta_t A) h_{t-1} + Delta_t B_t x_t) -> final RMSNorm (5.4). The sizes, weights,
@@ -19,9 +20,12 @@
 
 /* TM_KERNEL_REFERENCE=1 (a -D flag) builds the plain C reference kernel: no DSP instructions, no inline assembly,
  * the scan as the spec writes it. The default builds the optimized kernel: on Armv7E-M cores (Cortex-M4/M7,
- * __ARM_FEATURE_DSP) SMLAD/SXTB16 dot products and SMMULR/SMMLAR/SMLAL/SSAT in the scan, elsewhere (Cortex-M0+,
- * host) the same restructured scan with 32-bit multiplies. Both compute the same integers (TFLite Micro style:
- * reference and optimized kernels behind one interface; tests/firmware_sim compare them on the emulator). */
+ * __ARM_FEATURE_DSP) SMLAD/SXTB16 dot products and SMMULR/SMMLAR/SMLAL/SSAT in the scan; on ARMv6-M (Cortex-M0+)
+ * the same restructured scan with inline 16 x 16 MULS sequences instead of libgcc's 64-bit multiply; on the host
+ * plain C. The shortcuts are exact identities (nested floors, products regrouped) or hold under bounds that codegen
+ * proves from the image (the TM_* flags of fw_model_data.h; an image outside a bound takes the general path).
+ * Both kernels compute the same integers (TFLite Micro style: reference and optimized kernels behind one interface;
+ * tests/firmware_sim compare them with each other and with numpy on the host and the emulated M4 and M0+). */
 #ifndef TM_KERNEL_REFERENCE
 #define TM_KERNEL_REFERENCE 0
 #endif
