@@ -150,11 +150,11 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
     ys_33_62 = bool(ys_all.min() >= 33 and ys_all.max() <= 62)
     exp2 = np.asarray(secs["lut.exp2"], np.int64)
     exp2_diff = exp2[1:] - exp2[:-1]
-    # The optimized scan (tacmamba_step.c, scan_row_fast) needs: the int16 state (5.3 step 7), every SSM input
+    # The optimized scan (tacmamba_step.c, scan_row) needs: every SSM input
     # shift in 1..31 and every y shift in 33..62 (the shifts it takes from one packed word), the y terms below
     # 2^29 (TM_Y_TERM_32), and the 2^-f table's slopes below 2^22 in magnitude (so slope << 9 fits int32 for
     # SMMLAR). Any image outside those bounds runs the reference scan: the same integers.
-    scan_opt = bool(int(c["state_bits"]) == 16 and bs_1_31 and ys_33_62 and y_term_32
+    scan_opt = bool(int(c["state_bits"]) in (16, 32) and bs_1_31 and ys_33_62 and y_term_32
                     and np.abs(exp2_diff).max() < 2 ** 22)
     # y = sat16(sum_n term_n + D term) in int32 when each row's bound sum_n (2^30 y.m / 2^y.s + 1) plus the D term's
     # 2^15 127 D.m / 2^D.s stays below 2^31.

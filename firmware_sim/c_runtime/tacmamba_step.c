@@ -622,7 +622,7 @@ static inline i64 smlal_decay(i64 acc, i32 dA, i32 h) {
 
 /* One state element: new h (stored) and its y term. */
 static inline __attribute__((always_inline)) i32 scan_el(const tm_scan_el_t *el, i32 dA, i32 dx, i32 b, i32 cn,
-                                                         int16_t *slot) {
+                                                         tm_state_t *slot) {
     const u32 sh = el->sh;
     const u64 v = (u64)smlal(el->c, dx * b, el->bm);                        /* p bm + c, p = dx B */
     const u32 lo = (u32)v, hi = (u32)(v >> 32);
@@ -640,6 +640,17 @@ static inline __attribute__((always_inline)) i32 scan_el(const tm_scan_el_t *el,
     const u32 bs = sh & 0xFFu, rbs = (sh >> 8) & 0xFFu;
     const i64 in = (i64)(((u64)(u32)((i32)hi >> bs) << 32) | ((lo >> bs) | (hi << rbs)));   /* in + 2^29 */
 #endif
+#if TM_STATE_BITS == 32
+    /* spec 5.5: h32 = sat32((in + 2^29 + dA h32) >> 30), |dA h32| < 2^61 and |in| <= 2^60; t >> 30 fits int32 iff
+     * bits 63..61 of t agree, else it saturates. y reads h16 = rshift_round(h32, 16) = ((h32 >> 15) + 1) >> 1. */
+    const u64 t = (u64)smlal(in, dA, *slot);
+    const i32 thi = (i32)(u32)(t >> 32);
+    const i32 r = (i32)(((u32)t >> 30) | ((u32)thi << 2));
+    const i32 h32 = (thi >> 29) == (r >> 31) ? r : (thi < 0 ? (-2147483647 - 1) : 2147483647);
+    *slot = h32;
+    const i32 q16 = h32 >> 15;
+    const i32 h = sat16_32((q16 >> 1) + (q16 & 1));
+#else
     const u64 t = (u64)smlal_decay(in, dA, *slot);
     const i32 r = (i32)(((u32)t >> 30) | ((u32)(t >> 32) << 2));
 #if TM_DSP
@@ -648,6 +659,7 @@ static inline __attribute__((always_inline)) i32 scan_el(const tm_scan_el_t *el,
     const i32 h = r > 32767 ? 32767 : (r < -32768 ? -32768 : r);
 #endif
     *slot = (int16_t)h;
+#endif
     const i32 q = (i32)((u64)smull(h * cn, el->ym) >> 32) >> (sh >> 16);
     return (q + 1) >> 1;
 }
@@ -661,7 +673,7 @@ typedef i64 tm_yacc_t;
 /* The general row (large Delta): t in 64 bits and the spec's t >= 31 2^24 test per element. Rare, not unrolled. */
 static __attribute__((noinline)) tm_yacc_t scan_row_general(const tm_scan_el_t *el, i32 delta, int t_shift,
                                                             i32 dx, const int16_t *B, const int16_t *Cv,
-                                                            int16_t *hr) {
+                                                            tm_state_t *hr) {
     tm_yacc_t yacc = 0;
     for (int n = 0; n < TM_N; n++) {
         const i64 t = rshift_round(smull(delta, el[n].aq), t_shift);
@@ -674,7 +686,7 @@ static __attribute__((noinline)) tm_yacc_t scan_row_general(const tm_scan_el_t *
 /* sum_n y term of row e after updating its N state elements (spec 5.3 steps 7-8 without the D term). */
 static inline __attribute__((always_inline)) tm_yacc_t scan_row(const tm_scan_el_t *el, i32 aq_max, i32 delta,
                                                                 const int t_shift, i32 dx, const int16_t *B,
-                                                                const int16_t *Cv, int16_t *hr) {
+                                                                const int16_t *Cv, tm_state_t *hr) {
 #if defined(TM_SCAN_FORCE_GENERAL) && TM_SCAN_FORCE_GENERAL
     (void)aq_max;   /* test builds: every row through the general loop */
 #else

@@ -175,3 +175,18 @@ def test_optimized_and_reference_kernels_agree_on_the_emulator(default_image, st
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(a, reference_outputs[:n])
     assert max(ia) < 0.9 * max(ib), (max(ia), max(ib))
+
+
+@pytest.mark.needs_arm
+def test_state_bits_32_variant_optimized_scan_on_the_emulator(stream):
+    """The int32-state image (spec 5.5) takes the optimized scan too; bit-exact on the emulated M4 and M0+."""
+    from firmware_sim.mcu_profiles import get_profile
+    from firmware_sim.tick_kernels import EmulatedTickKernel
+
+    img = _image({}, bits=32)
+    for profile in ("cortex-m4f-168", "cortex-m0plus-64"):
+        k = EmulatedTickKernel(img, get_profile(profile))
+        k.reset()
+        for v in stream[:150]:
+            k.tick(int(v))
+        assert k.bit_exact is True, profile
