@@ -135,7 +135,7 @@ def training_pools(cfg, curves):
 
 def _generator_episodes(curves, n: int, ticks: int, seed: int) -> list[ScoredEpisode]:
     rng = np.random.default_rng(seed)
-    cfg = GeneratorConfig(task="button", length_ticks=ticks)
+    cfg = GeneratorConfig(task="button", length_ticks=ticks, button_presses="diverse")   # the training generator
     out = []
     for _ in range(n):
         ep = generate_episode(cfg, rng, list(curves))

@@ -2,13 +2,14 @@
 
 Each episode is a long idle stream with a few sparse contact events (transient samples < 5 %):
 
-* ``button`` - sequential button pressing on real switch curves. By default (``button_presses="diverse"``,
-  :mod:`tactile_data.button_presses`) each episode has one tactile and one linear switch and every press draws
-  its own dynamics over wide ranges: tactile presses click once; failed presses stop above the bump (no click);
-  overshoots drive into bottom-out; double presses click twice in quick succession; linear presses never
-  click; the release passes the bump in reverse (no click); the sensor's noise, drift and full scale are drawn
-  per episode. ``button_presses="narrow"`` is the earlier process: tactile switches only, constant-speed
-  presses at 15-35 mm/s, one sensor (:mod:`tactile_data.click_model`).
+* ``button`` - sequential button pressing on real switch curves. With ``button_presses="diverse"`` (what
+  training uses, :mod:`tactile_data.button_presses`) each episode has one tactile and one linear switch and
+  every press draws its own dynamics over wide ranges: tactile presses click once; failed presses stop above
+  the bump (no click); overshoots drive into bottom-out; double presses click twice in quick succession;
+  linear presses never click; the release passes the bump in reverse (no click); the sensor's noise, drift and
+  full scale are drawn per episode. ``button_presses="narrow"`` (a bare GeneratorConfig's default) is the
+  earlier process: tactile switches only, constant-speed presses at 15-35 mm/s, one sensor
+  (:mod:`tactile_data.click_model`).
 * ``fries`` - french-fry pick-and-place into an opaque box: grasp onset (Hertz-like ramp), hold under
   load while transporting (creep, lift transient, arm vibration), ramped release into the box. Failure
   modes: grasping air (no force at all) and drops (abrupt slip to zero during transport).
@@ -50,7 +51,10 @@ class GeneratorConfig:
     attempts_per_5000: tuple[int, int] = (2, 5)   # attempts per 5000 ticks, uniform inclusive range
     min_gap_ticks: int = 40                        # idle ticks between two events (>= 0.4 s)
     sensor: SensorConfig = field(default_factory=SensorConfig)
-    button_presses: str = "diverse"                # the button press process, one of BUTTON_PRESSES
+    # the button press process, one of BUTTON_PRESSES. "narrow" stays the default of a bare GeneratorConfig so the
+    # stand-in streams, calibration sets and pins built on it keep their numbers; training asks for "diverse"
+    # (TrainConfig.button_presses)
+    button_presses: str = "narrow"
     button_ranges: ButtonPressRanges = field(default_factory=ButtonPressRanges)   # of the diverse process
 
     def __post_init__(self):

@@ -98,8 +98,9 @@ def test_pinned_button_episode():
 
 
 def test_pinned_diverse_button_episode():
-    """Regression pin: the default (diverse) button episode of generator seed 0, 1000 ticks (measured values)."""
-    ep = generate_episode(GeneratorConfig(task="button", length_ticks=1000), np.random.default_rng(0))
+    """Regression pin: the diverse-process button episode of generator seed 0, 1000 ticks (measured values)."""
+    ep = generate_episode(GeneratorConfig(task="button", length_ticks=1000, button_presses="diverse"),
+                          np.random.default_rng(0))
     assert [(s, e.kind) for s, e in ep.events] == [(475, "linear")]
     assert int(ep.labels["label_count"][-1]) == 0
     assert float(ep.force_N.sum()) == pytest.approx(414.55450439453125, rel=1e-6)
@@ -110,7 +111,7 @@ def test_diverse_button_linear_and_release_never_count():
     rng = np.random.default_rng(5)
     kinds, ranges = set(), set()
     for _ in range(40):
-        ep = generate_episode(GeneratorConfig(), rng)
+        ep = generate_episode(GeneratorConfig(button_presses="diverse"), rng)
         rise = np.flatnonzero(np.diff(ep.labels["label_count"])) + 1
         # a click completes on the press stroke (loading) or at bottom-out, never on the release
         assert np.all(np.isin(ep.labels["label_phase"][rise], (1, 2)))
@@ -131,7 +132,7 @@ def test_diverse_button_linear_and_release_never_count():
 def test_augmentation_stretch_and_low_pass():
     from tactile_data.augmentation import TRAINING_AUGMENT, low_pass
     rng = np.random.default_rng(3)
-    ep = generate_episode(GeneratorConfig(task="button"), rng)
+    ep = generate_episode(GeneratorConfig(task="button", button_presses="diverse"), rng)
     for _ in range(5):
         f, lab = augment(ep.force_N, ep.labels, rng, TRAINING_AUGMENT)
         c = lab["label_count"]

@@ -17,8 +17,7 @@ def test_boundary_f1_at_default_noise(task):
     rng = np.random.default_rng(11)
     f1 = []
     for _ in range(12):
-        # the narrow button process: one sensor, constant-speed presses with a dwell of >= 0.08 s
-        ep = generate_episode(GeneratorConfig(task=task, button_presses="narrow"), rng)
+        ep = generate_episode(GeneratorConfig(task=task), rng)
         f1.append(boundary_f1(ep.boundaries, boundaries(segment_phases(ep.force_N)), tol_ticks=5)[2])
     assert np.mean(f1) >= 0.9
 
@@ -28,7 +27,8 @@ def test_boundary_f1_on_diverse_button_presses():
     # up to 2.5x the sensor noise: measured mean F1 0.83 (seed 11, 12 episodes)
     rng = np.random.default_rng(11)
     f1 = [boundary_f1(ep.boundaries, boundaries(segment_phases(ep.force_N)), tol_ticks=5)[2]
-          for ep in (generate_episode(GeneratorConfig(task="button"), rng) for _ in range(12))]
+          for ep in (generate_episode(GeneratorConfig(task="button", button_presses="diverse"), rng)
+                     for _ in range(12))]
     assert np.mean(f1) >= 0.8
 
 
