@@ -25,7 +25,8 @@ sys.path.insert(0, str(ROOT))
 
 GAINS = ("gain_fingertip_kpa_per_n", "gain_fingerpad_kpa_per_n")
 REPORT_MESH = {"edge_length_mm": 1.5, "sensor_edge_length_mm": 0.5, "envelope_rel": 1e-3}  # fem report defaults
-OLD_SWEEP_MESH = {"edge_length_mm": 3.0, "sensor_edge_length_mm": 1.0, "envelope_rel": 3e-3}  # before this benchmark
+OLD_SWEEP_MESH = {"edge_length_mm": 3.0, "sensor_edge_length_mm": 1.0, "envelope_rel": 3e-3}  # the earlier default
+MID_SWEEP_MESH = {"edge_length_mm": 3.0, "sensor_edge_length_mm": 1.0, "envelope_rel": 2e-3}  # tried: cheaper mesher
 
 
 def _cpu_s() -> float:
@@ -202,6 +203,67 @@ def _scaling(n_points: int, workers: int, dask: str | None) -> dict:
             "load_average_after": os.getloadavg()}
 
 
+def render_markdown(b: dict) -> str:
+    """``benchmark.md``: the benchmark's answers in a page (every number from the JSON beside it)."""
+    from tacbase.markdown_table import markdown_table
+
+    def pct(x: float) -> str:
+        return f"{100 * x:.1f} %"
+
+    sm, rm, om, mm = b["sweep_mesh"], b["report_mesh"], b["old_sweep_mesh"], b["envelope_2e-3_mesh"]
+    err, old = b["gain_rel_error_detail"], b["old_sweep_mesh_gain_rel_error"]
+    prof = b["profile_one_point_cpu_s"]
+    reuse, sym = b["materials_sharing_one_mesh"], b["symbolic_factorisation_reuse"]
+
+    def mesh_row(name, m, e):
+        return [name, f"{m['edge_length_mm']:g} / {m['sensor_edge_length_mm']:g}", f"{m['envelope_rel']:g}",
+                len(m["seeds"]), f"{min(m['mesh_tets'])}-{max(m['mesh_tets'])}",
+                f"{m['gain_fingertip_kpa_per_n']['mean']:.2f}", f"{m['gain_fingerpad_kpa_per_n']['mean']:.2f}",
+                "-" if e is None else pct(e["gain_fingertip_kpa_per_n"]),
+                "-" if e is None else pct(e["gain_fingerpad_kpa_per_n"]), f"{m['cpu_s_per_point_median']:.1f}"]
+
+    lines = [
+        "# Design sweep benchmark", "",
+        f"`{b['command']}` on {b['cpus']} cores of a shared machine (load average {b['load_average_before'][0]:.1f} "
+        f"before, {b['load_average_after'][0]:.1f} after). Default design: {b['default_design']}. Seconds per point "
+        "on one core are CPU seconds (worker + mesher child), which the load does not inflate; wall times are given "
+        "with the load beside them.", "",
+        "## Sweep mesh against the report mesh", "",
+        "The mesher is seeded, so every (setting, seed) is one reproducible mesh; several seeds sample fTetWild's "
+        "mesh-to-mesh scatter. Error = worst seed against the mean of the report mesh's seeds.", "",
+        markdown_table(["mesh", "edge / at sensor (mm)", "envelope", "seeds", "tets", "fingertip kPa/N",
+                        "fingerpad kPa/N", "worst error tip", "worst error pad", "CPU s per point"],
+                       [mesh_row("sweep (default)", sm, {k: err[k]["worst"] for k in err}),
+                        mesh_row("envelope 2e-3 (tried)", mm, b["envelope_2e-3_mesh_gain_rel_error"]),
+                        mesh_row("earlier sweep mesh", om, old), mesh_row("report", rm, None)]), "",
+        f"**Within 3 % of the report mesh on both gains, every seed: {'yes' if b['meets_3_percent'] else 'no'}** "
+        f"(worst {pct(max(b['gain_rel_error_sweep_vs_report_mesh'].values()))}; the report mesh's own seed-to-seed "
+        f"spread is {pct(b['report_mesh_run_to_run_spread']['gain_fingertip_kpa_per_n'])} on the fingertip gain). "
+        f"Seconds per point on one core (median): **{b['seconds_per_point_one_core']:.1f} s**.", "",
+        "## Where one point's time goes (CPU s)", "",
+        markdown_table(["stage", "CPU s"], [[k, f"{v:.2f}"] for k, v in prof.items()
+                                            if isinstance(v, float) and k != "mesher_wall_s"]), "",
+        f"{prof['n_factorisations']} factorisation, {prof['n_solves']} triangular solves "
+        f"({prof['dofs']} dofs, {prof['mesh_tets']} tets); active-set iterations per load "
+        f"{prof['active_set_iterations']}.", "",
+        "## Reuse", "",
+        f"- Materials sharing one mesh ({', '.join(reuse['materials'])}): one task (one CAD build, one mesh, shared "
+        f"patch transfer and material-free matrices) {reuse['one_task_cpu_s']:.1f} CPU s against "
+        f"{reuse['one_task_per_material_cpu_s']:.1f} s for one task per material: **{pct(reuse['saving'])} saved**, "
+        f"same gains: {reuse['same_gains']}.",
+        f"- Symbolic factorisation reuse with SuperLU (the column ordering of one material reused for another on the "
+        f"same mesh, {sym['dofs']} dofs): {sym['superlu_fresh_ordering_cpu_s']:.2f} s fresh, "
+        f"{sym['superlu_reused_ordering_cpu_s']:.2f} s reused ({pct(sym['saving'])} saved): the numeric "
+        "factorisation dominates, so it is not used.", "",
+        "## Points per minute", "",
+        markdown_table(["engine", "workers", "points", "ok", "wall s", "points / min", "load before", "load after"],
+                       [[s["engine"], s["workers"], s["points"], s["ok"], f"{s['wall_s']:.0f}",
+                         f"{s['points_per_minute']:.2f}", f"{s['load_average_before'][0]:.1f}",
+                         f"{s['load_average_after'][0]:.1f}"] for s in b["scaling"]]), "",
+    ]
+    return "\n".join(lines)
+
+
 def main() -> int:
     from fem.sweep.grid import DEFAULT_FEM
     from fem.sweep.run import SETTINGS
@@ -213,7 +275,16 @@ def main() -> int:
     ap.add_argument("--report-seeds", type=int, default=3, help="mesher seeds of the (slow) report mesh")
     ap.add_argument("--scaling-points", type=int, default=6, help="points of the scaling grid")
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster run")
+    ap.add_argument("--markdown-only", action="store_true", help="only re-render benchmark.md from the JSON at --out")
     args = ap.parse_args()
+    md_path = Path(args.out).with_suffix(".md")
+    if args.markdown_only:
+        import json
+
+        from tacbase.atomic_output import atomic_write_text
+
+        atomic_write_text(md_path, render_markdown(json.loads(Path(args.out).read_text())))
+        return 0
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     load0 = os.getloadavg()
     sweep_mesh = {"edge_length_mm": DEFAULT_FEM["edge_length_mm"],
@@ -222,8 +293,9 @@ def main() -> int:
     profile = _profile(SETTINGS, sweep_mesh)
     sweep = _gains(SETTINGS, sweep_mesh, list(range(args.seeds)))
     old = _gains(SETTINGS, OLD_SWEEP_MESH, list(range(3)))
+    mid = _gains(SETTINGS, MID_SWEEP_MESH, list(range(args.seeds)))
     report = _gains(SETTINGS, REPORT_MESH, list(range(args.report_seeds)))
-    err, old_err = _errors(sweep, report), _errors(old, report)
+    err, old_err, mid_err = _errors(sweep, report), _errors(old, report), _errors(mid, report)
     reuse = _reuse(SETTINGS, ["tpu_95a", "pla", "dragon_skin_30"])
     symbolic = _symbolic_reuse(SETTINGS, sweep_mesh)
     scaling = [_scaling(args.scaling_points, 1, None), _scaling(args.scaling_points, 2, None)]
@@ -237,9 +309,11 @@ def main() -> int:
         "sweep_mesh": sweep,
         "report_mesh": report,
         "old_sweep_mesh": old,
+        "envelope_2e-3_mesh": mid,
         "gain_rel_error_sweep_vs_report_mesh": {k: err[k]["worst"] for k in GAINS},
         "gain_rel_error_detail": err,
         "old_sweep_mesh_gain_rel_error": {k: old_err[k]["worst"] for k in GAINS},
+        "envelope_2e-3_mesh_gain_rel_error": {k: mid_err[k]["worst"] for k in GAINS},
         "report_mesh_run_to_run_spread": spread,
         "meets_3_percent": all(err[k]["worst"] <= 0.03 for k in GAINS),
         "seconds_per_point_one_core": sweep["cpu_s_per_point_median"],
@@ -252,6 +326,9 @@ def main() -> int:
                 "per mesher seed against the report mesh's mean over its seeds.",
     }
     atomic_write_json(args.out, out)
+    from tacbase.atomic_output import atomic_write_text
+
+    atomic_write_text(md_path, render_markdown(out))
     print({"cpu_s_per_point": round(sweep["cpu_s_per_point_median"], 2), "worst_gain_error": out[
         "gain_rel_error_sweep_vs_report_mesh"], "old_worst": out["old_sweep_mesh_gain_rel_error"],
         "reuse_saving": round(reuse["saving"], 3), "symbolic_saving": round(symbolic["saving"], 3),

@@ -33,6 +33,7 @@ FEM_OPTIONS: dict[str, tuple[str, float | None, float | None]] = {
     "material": ("preset", None, None),
     "edge_length_mm": ("float", 0.5, 20.0),
     "sensor_edge_length_mm": ("float", 0.0, 20.0),  # 0 = uniform mesh
+    "envelope_rel": ("float", 1e-4, 0.05),  # fTetWild envelope; default: the sweep's (fem.sweep.run.SETTINGS)
 }
 # the default sweep mesh: coarser than the report's 1.5 mm (0.5 mm at the sensor), see benchmarks/fem_sweep.py
 DEFAULT_FEM = {"material": "tpu_95a", "edge_length_mm": 3.0, "sensor_edge_length_mm": 1.0}

@@ -53,9 +53,10 @@ def _row(point_id: str, point: dict, status: str, error: str | None, **values) -
 
 def _study_config(fem: dict, settings: dict) -> StudyConfig:
     hs = fem["sensor_edge_length_mm"] or None
+    envelope = float(fem.get("envelope_rel", settings["envelope_rel"]))  # a grid may loosen it (tests, quick looks)
     return StudyConfig(material=fem["material"], edge_length_mm=float(fem["edge_length_mm"]),
                        sensor_edge_length_mm=hs, n_steps=int(settings["n_steps"]),
-                       max_load_N=float(settings["max_load_n"]), mesh_envelope_rel=float(settings["envelope_rel"]),
+                       max_load_N=float(settings["max_load_n"]), mesh_envelope_rel=envelope,
                        mesh_timeout_s=float(settings["mesh_timeout_s"]), mesh_seed=settings.get("mesh_seed"))
 
 

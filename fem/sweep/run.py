@@ -21,10 +21,11 @@ from .grid import check_size, geometry_key, load_grid, point_hash, split_point
 from .point import RESULT_COLUMNS
 
 # the study every point runs; part of the point hash, so changing it re-runs every point. The sweep mesh (3 mm,
-# 1 mm at the sensor: fem.sweep.grid.DEFAULT_FEM) with a 2e-3 fTetWild envelope is within 2 % of the report mesh's
-# gains on the default design over mesher seeds 0-2, where a 3e-3 envelope was up to 5.4 % off
-# (benchmarks/fem_sweep.py -> reports/fem_sweep/benchmark.json); seed 0 makes every mesh reproducible.
-SETTINGS = {"n_steps": 11, "max_load_n": 10.0, "envelope_rel": 2e-3, "mesh_timeout_s": 120.0, "mesh_seed": 0}
+# 1 mm at the sensor: fem.sweep.grid.DEFAULT_FEM) keeps the report's 1e-3 fTetWild envelope: the surface fidelity,
+# not the edge length, set the error -- on the default design a 3e-3 envelope was up to 5.4 % off the report mesh's
+# gains and 2e-3 up to 3.6 % (worst of 5 mesher seeds), 1e-3 within 3 % for every seed at about twice the mesher
+# time (benchmarks/fem_sweep.py -> reports/fem_sweep/benchmark.json). Seed 0 makes every mesh reproducible.
+SETTINGS = {"n_steps": 11, "max_load_n": 10.0, "envelope_rel": 1e-3, "mesh_timeout_s": 120.0, "mesh_seed": 0}
 
 
 def _tasks(todo: list[tuple[str, dict]], verify: bool) -> list[dict]:

@@ -13,7 +13,7 @@ from fem.sweep import engines, store
 from fem.sweep.grid import CONFIRM_POINTS, MAX_POINTS, GridError, check_size, parse_grid, point_hash
 from fem.sweep.run import SETTINGS
 
-# one feasible coarse point (uniform 6 mm mesh, fast) and one the CAD refuses
+# one feasible coarse point (uniform 6 mm mesh, a loose fTetWild envelope: fast) and one the CAD refuses
 SMALL_GRID = """
 [cad.body]
 pad_thickness_mm = [6.0, 1.0]
@@ -21,6 +21,7 @@ pad_thickness_mm = [6.0, 1.0]
 material = ["tpu_95a"]
 edge_length_mm = [6.0]
 sensor_edge_length_mm = [0.0]
+envelope_rel = [3e-3]
 """
 CONTRACT_COLUMNS = {"point_id", "status", "error", "body.pad_thickness_mm", "fem.material",
                     "gain_fingertip_kpa_per_n", "gain_fingerpad_kpa_per_n", "r2_min", "max_displacement_mm",
@@ -42,6 +43,7 @@ CONTRACT_COLUMNS = {"point_id", "status", "error", "body.pad_thickness_mm", "fem
     ({"fem": {"material": ["steel"]}}, "expected one of"),
     ({"fem": {"edge_length_mm": [0.01]}}, r"a value in \[0.5, 20.0\]"),
     ({"fem": {"solver": ["x"]}}, "unknown FEM option fem.solver"),
+    ({"fem": {"envelope_rel": [0.5]}}, r"fem.envelope_rel\[0\] = 0.5: expected a value in"),
     ({"sweep": {}}, "unknown table"),
 ])
 def test_bad_grids_are_named_errors(grid, match):
