@@ -86,6 +86,9 @@ def main(argv=None) -> int:
     ap.add_argument("--train-flags", default="", help="extra flags for every `train` run (a quick check of this "
                                                       "script, e.g. '--stage1-steps 2 --readout-steps 4'); the "
                                                       "report records them")
+    ap.add_argument("--keep-others", action="store_true",
+                    help="keep the other variants' results of the existing --out report (same folder sizes) and re-run "
+                         "only --variants (e.g. after the shipped checkpoint changed: --variants init_default)")
     ap.add_argument("--work", help="folder for the generated recordings and runs (default: a temporary one)")
     ap.add_argument("--out", default="reports/recording_training.json", help="JSON report (the .md beside it)")
     args = ap.parse_args(argv)
@@ -107,6 +110,23 @@ def main(argv=None) -> int:
     return 0 if report["targets_met"] else 1
 
 
+def _kept_results(args) -> tuple[dict, dict | None]:
+    """--keep-others: the variants of the existing report other than the ones re-run now, and its embed result."""
+    import json
+
+    path = Path(args.out)
+    if not args.keep_others or not path.is_file():
+        return {}, None
+    old = json.loads(path.read_text())
+    f = old.get("folder", {})
+    same = (f.get("unlabelled"), f.get("labelled_trained_on"), f.get("test_recordings"), f.get("ticks_per_recording"),
+            old.get("extra_train_flags")) == (args.unlabelled, args.labelled, args.test, args.ticks, args.train_flags)
+    if not same:
+        raise SystemExit(f"--keep-others: {path} was measured on other folder sizes or train flags")
+    return ({k: dict(v, kept_from_earlier_run=True) for k, v in old.get("variants", {}).items()
+             if k not in args.variants.split(",")}, old.get("embed"))
+
+
 def _bench(args, variants: list[str], work: Path, write) -> dict:
     train_dir, test_dir = work / "train_recordings", work / "test_recordings"
     n_lab = args.labelled + HELD_OUT_IN_FOLDER
@@ -116,7 +136,7 @@ def _bench(args, variants: list[str], work: Path, write) -> dict:
            _run(["data", "generate", "--episodes", str(args.test), "--ticks", str(args.ticks), "--seed", "2",
                  "--out", str(test_dir), "--overwrite", "--quiet"])]
     val_fraction = HELD_OUT_IN_FOLDER / n_lab
-    results = {}
+    results, kept_embed = _kept_results(args)
     for name in variants:
         run_dir = work / f"run_{name}"
         tr = _run(["train", "--data", str(train_dir), "--out", str(run_dir), "--overwrite", "--quiet",
@@ -130,9 +150,9 @@ def _bench(args, variants: list[str], work: Path, write) -> dict:
         print(f"{name}: test accuracy {results[name]['test_accuracy']}, held-out (folder) "
               f"{results[name]['heldout_accuracy_in_folder']}, train {tr['wall_s']:.0f} s wall", flush=True)
         write(_report(args, gen, results, None, val_fraction, complete=False))
-    embed = None
-    if variants:
-        ck = work / f"run_{variants[0]}" / "encoder.ckpt"
+    embed = kept_embed
+    if "stage1_then_readout" in variants:
+        ck = work / "run_stage1_then_readout" / "encoder.ckpt"
         emb = _run(["embed", "--checkpoint", str(ck), "--data", str(test_dir), "--out", str(work / "embed"),
                     "--overwrite", "--quiet"])
         seconds = args.test * args.ticks / 100.0
@@ -166,9 +186,27 @@ def _report(args, gen: list[dict], results: dict, embed: dict | None, val_fracti
         "targets_met": all(checks.values()),
         "targets": {"test_accuracy": TARGET_ACCURACY, "train_wall_s": TARGET_TRAIN_S,
                     "embed_real_time_x": TARGET_EMBED_X},
+        "provenance": _provenance(),
         "threads": 1, "cpu_count": os.cpu_count(),
         "machine": "shared 2-core machine: other engineers' jobs ran beside these (see the load averages)",
     }
+
+
+def _provenance() -> dict:
+    """What the numbers depend on besides this script: the git commit, recipe / generator files with uncommitted
+    edits, and the shipped checkpoint `--init default` read."""
+    from tacbase.atomic_output import file_sha256
+    from tacmamba.pretrained import DEFAULT_CHECKPOINT
+
+    def git(*a: str) -> str:
+        p = subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True)
+        return p.stdout.strip() if p.returncode == 0 else ""
+
+    watched = ["tacmamba/train_config.py", "tacmamba/window_sampling.py", "tacmamba/stage1_training.py",
+               "tacmamba/readout_training.py", "tacmamba/readout.py", "tactile_data"]
+    return {"git_head": git("rev-parse", "HEAD"),
+            "uncommitted_recipe_or_generator_files": git("diff", "--name-only", "HEAD", "--", *watched).splitlines(),
+            "default_checkpoint_sha256": file_sha256(DEFAULT_CHECKPOINT) if DEFAULT_CHECKPOINT.is_file() else None}
 
 
 def _markdown(r: dict) -> str:
