@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -87,29 +88,54 @@ def demo_force_trace(seconds: float, rate_hz: float, seed: int = 0):
     return force
 
 
+def _stream(step, force, init_state):
+    """Feed `force` (ticks,) tick by tick through `step`; returns the features (ticks, feature_dim) and the
+    per-tick wall times [s]."""
+    import torch
+
+    state = init_state
+    feats, times = [], []
+    with torch.no_grad():
+        for f in force:
+            t0 = time.perf_counter()
+            feat, state = step(f.view(1, 1), state)
+            times.append(time.perf_counter() - t0)
+            feats.append(feat)
+    return torch.cat(feats), times
+
+
 def cmd_demo(args) -> int:
     import torch
 
     from .encoder import TacMambaEncoder
+    from .packed_step import PackedStep
 
     cfg = EncoderConfig()
     torch.manual_seed(args.seed)
     encoder = TacMambaEncoder(cfg).eval()
     force = demo_force_trace(args.seconds, cfg.sample_rate_hz, args.seed)
-    state = encoder.init_state(1)
-    times = []
-    with torch.no_grad():
-        for f in force:
-            t0 = time.perf_counter()
-            feat, state = encoder.step(f.view(1, 1), state)
-            times.append(time.perf_counter() - t0)
+    # Both float steps stream the same trace: the reference `encoder.step` (Eq. 2 as written) and the packed
+    # step (the same arithmetic with fused ops), which is the fastest float step of this stage; the demo reports
+    # the packed one and checks it against the reference tick by tick. The integer C step of the firmware runs
+    # on the host too (firmware_sim.native_step.NativeStep), but it belongs to the export stage, downstream.
+    ref_feats, ref_times = _stream(encoder.step, force, encoder.init_state(1))
+    packed_feats, times = _stream(PackedStep(encoder), force, encoder.init_state(1))
+    max_diff = float((packed_feats - ref_feats).abs().max())
+    feat = packed_feats[-1:]
     info = encoder_info(encoder)
-    times_us = torch.tensor(times[min(10, len(times) // 2):]) * 1e6   # the first calls warm up torch's kernels
-    print(f"[encoder] {len(force)} ticks ({args.seconds:g} s at {cfg.sample_rate_hz:.0f} Hz) through step(); "
+    warm = min(10, len(times) // 2)          # the first calls warm up torch's kernels
+    times_us = torch.tensor(times[warm:]) * 1e6
+    ref_us = torch.tensor(ref_times[warm:]) * 1e6
+    print(f"[encoder] {len(force)} ticks ({args.seconds:g} s at {cfg.sample_rate_hz:.0f} Hz) through the packed step; "
           f"feature dim {feat.shape[-1]}, state {info['state_bytes_fp32']} B fp32 / "
           f"{info['state_bytes_int16']} B int16; "
           f"per-tick latency median {times_us.median():.0f} us, p99 {times_us.quantile(0.99):.0f} us "
-          f"(eager torch, {torch.get_num_threads()} threads)")
+          f"({torch.get_num_threads()} threads; reference step() median {ref_us.median():.0f} us; "
+          f"max |packed - reference| feature {max_diff:.1e})")
+    if max_diff > 1e-4:
+        print(f"check failed: the packed step departs from the reference step by {max_diff:.3g} (expected <= 1e-4)",
+              file=sys.stderr)
+        return 1
     if args.out:
         from .checkpoint import save_checkpoint
         path = Path(args.out) / "encoder_init.ckpt"

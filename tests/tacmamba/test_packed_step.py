@@ -30,3 +30,14 @@ def test_packed_step_snapshots_weights():
         encoder.layers[0].mixer.out_proj.weight.mul_(0)
     after, _ = packed(torch.ones(1, 1), state)
     assert torch.equal(before, after), "packed weights are a snapshot, rebuilt after training"
+
+
+def test_demo_streams_the_packed_step_and_checks_it_against_the_reference(capsys, tmp_path):
+    from tacmamba.cli import main
+
+    assert main(["demo", "--seconds", "1", "--out", str(tmp_path)]) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    assert "100 ticks" in line and "through the packed step" in line
+    diff = float(line.split("max |packed - reference| feature ")[1].rstrip(")"))
+    assert diff <= 1e-4
+    assert (tmp_path / "encoder_init.ckpt").is_file()
