@@ -50,7 +50,7 @@ def test_generate_writes_a_folder_of_labelled_and_unlabelled_episodes(folder, ca
     assert "--labelled 3" in capsys.readouterr().err
 
 
-def test_train_data_splits_by_episode_and_prints_heldout_accuracy(data_run, capsys):
+def test_train_data_splits_by_episode_and_prints_heldout_accuracy(folder, data_run, capsys):
     log = json.loads((data_run / "train_log.json").read_text())
     split = log["data"]
     assert len(split["heldout"]) == 1 and len(split["train_labelled"]) == 2 and len(split["train_unlabelled"]) == 3
@@ -59,10 +59,12 @@ def test_train_data_splits_by_episode_and_prints_heldout_accuracy(data_run, caps
     assert 0.0 <= log["heldout"]["accuracy"] <= 1.0
     assert len(log["stage1_loss"]) == 2 and len(log["stage2_loss"]) == 3
     assert read_manifest(data_run)["complete"] and (data_run / "loss_curves.png").is_file()
-    # the checkpoint has a readout: eval scores it on the held-out recording
-    assert main(["eval", "--checkpoint", str(data_run / "encoder.ckpt"),
-                 "--data", str(data_run.parent)]) == 3   # the run folder holds no recordings
+    # the checkpoint has a readout: eval scores it on the held-out recording, as train did
     capsys.readouterr()
+    held = folder / split["heldout"][0]
+    assert main(["eval", "--checkpoint", str(data_run / "encoder.ckpt"), "--data", str(held)]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert abs(float(last.split("=")[1]) - log["heldout"]["accuracy"]) < 1e-6
 
 
 def test_train_data_last_line_and_resume(folder, data_run, tmp_path, capsys):
