@@ -136,7 +136,7 @@ def _bench(args, variants: list[str], work: Path, write) -> dict:
            _run(["data", "generate", "--episodes", str(args.test), "--ticks", str(args.ticks), "--seed", "2",
                  "--out", str(test_dir), "--overwrite", "--quiet"])]
     val_fraction = HELD_OUT_IN_FOLDER / n_lab
-    results, kept_embed = _kept_results(args)
+    results, embed = _kept_results(args)
     for name in variants:
         run_dir = work / f"run_{name}"
         tr = _run(["train", "--data", str(train_dir), "--out", str(run_dir), "--overwrite", "--quiet",
@@ -149,20 +149,23 @@ def _bench(args, variants: list[str], work: Path, write) -> dict:
                          "test_per_recording": [ln for ln in ev["stdout"] if ln.startswith("[eval]")]}
         print(f"{name}: test accuracy {results[name]['test_accuracy']}, held-out (folder) "
               f"{results[name]['heldout_accuracy_in_folder']}, train {tr['wall_s']:.0f} s wall", flush=True)
-        write(_report(args, gen, results, None, val_fraction, complete=False))
-    embed = kept_embed
-    if "stage1_then_readout" in variants:
-        ck = work / "run_stage1_then_readout" / "encoder.ckpt"
-        emb = _run(["embed", "--checkpoint", str(ck), "--data", str(test_dir), "--out", str(work / "embed"),
-                    "--overwrite", "--quiet"])
-        seconds = args.test * args.ticks / 100.0
-        embed = {k: v for k, v in emb.items() if k != "stdout"}
-        embed.update(recorded_seconds=seconds, real_time_factor_wall=round(seconds / emb["wall_s"], 1),
-                     note="wall time of the whole command: interpreter start, imports, checkpoint load, validation of "
-                          "every recording, the encoder and readout over every tick, one NPZ per recording")
+        if name == "stage1_then_readout":
+            embed = _embed_speed(args, run_dir / "encoder.ckpt", test_dir, work / "embed")
+        write(_report(args, gen, results, embed, val_fraction, complete=False))
     report = _report(args, gen, results, embed, val_fraction, complete=True)
     write(report)
     return report
+
+
+def _embed_speed(args, ck: Path, test_dir: Path, out: Path) -> dict:
+    """`embed` over the test folder: wall time of the whole command against the recorded time."""
+    emb = _run(["embed", "--checkpoint", str(ck), "--data", str(test_dir), "--out", str(out), "--overwrite", "--quiet"])
+    seconds = args.test * args.ticks / 100.0
+    embed = {k: v for k, v in emb.items() if k != "stdout"}
+    embed.update(recorded_seconds=seconds, real_time_factor_wall=round(seconds / emb["wall_s"], 1),
+                 note="wall time of the whole command: interpreter start, imports, checkpoint load, validation of "
+                      "every recording, the encoder and readout over every tick, one NPZ per recording")
+    return embed
 
 
 def _report(args, gen: list[dict], results: dict, embed: dict | None, val_fraction: float, complete: bool) -> dict:
@@ -228,6 +231,11 @@ def _markdown(r: dict) -> str:
         e = r["embed"]
         text += (f"\n`embed` over the {f['test_recordings']} test recordings ({e['recorded_seconds']:.0f} s recorded): "
                  f"{e['wall_s']:.1f} s wall, {e['real_time_factor_wall']:.0f}x real time (whole command).\n")
+    pv = r.get("provenance", {})
+    if pv:
+        text += (f"\nMeasured at git {pv['git_head'][:12]} (uncommitted recipe / generator files: "
+                 f"{', '.join(pv['uncommitted_recipe_or_generator_files']) or 'none'}); `--init default` read "
+                 f"tacmamba/pretrained/default.ckpt sha256 {str(pv['default_checkpoint_sha256'])[:16]}.\n")
     text += "\nChecks: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in r["checks"].items()) + "\n"
     for name, v in r["variants"].items():
         text += f"\n- `{name}`: `{v['train']['command']}`"
