@@ -46,10 +46,12 @@ def sim_pools(demos: ExpertDemos, seed: int) -> tuple[Pool, Pool]:
     short_ticks = min(SHORT_TICKS, L)    # a 10 Hz recording can be shorter than the usual short window
     force, count = demos.force[:, :L], demos.tick_count[:, :L]
     phase = np.clip(demos.tick_phase[:, :L], 0, N_PHASES - 1)
-    long = Pool(force[..., None].astype(np.float32), count.astype(np.int64), phase.astype(np.int64),
-                _segments(force))
+    # Stage-1 phases from the whole stream (its noise floor is estimated from the idle parts), cropped with the
+    # short windows: a crop of continuous contact (cloth sliding) alone shows no phase boundary
+    seg_long = _segments(force)
+    long = Pool(force[..., None].astype(np.float32), count.astype(np.int64), phase.astype(np.int64), seg_long)
     rng = np.random.default_rng(seed + 55)
-    xs, cs, ps = [], [], []
+    xs, cs, ps, ss = [], [], [], []
     for b in range(force.shape[0]):
         end = min(L, int(demos.steps[b]) * demos.ticks_per_step + 200)   # mostly the active part
         for _ in range(SHORT_PER_DEMO):
@@ -59,9 +61,10 @@ def sim_pools(demos: ExpertDemos, seed: int) -> tuple[Pool, Pool]:
             xs.append(force[b, st:st + short_ticks])
             cs.append(count[b, st:st + short_ticks] - base)
             ps.append(phase[b, st:st + short_ticks])
+            ss.append(seg_long[b, st:st + short_ticks] - seg_long[b, st])
     xs = np.stack(xs)
     short = Pool(xs[..., None].astype(np.float32), np.stack(cs).astype(np.int64), np.stack(ps).astype(np.int64),
-                 _segments(xs))
+                 np.stack(ss).astype(np.int64))
     return short, long
 
 
