@@ -34,6 +34,9 @@ ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
     "diverse_training_aug": ("+ training augmentation (stretch, amplitude, noise, low-pass)",
                              {"click_loss_weight": 0.0}),
     "diverse_training_aug_click": ("+ auxiliary click-event loss (the default recipe's changes)", {}),
+    "click_window_15": ("default, click-event positives on 15 ticks after a count rise (not 5)",
+                        {"click_window_ticks": 15}),
+    "click_weight_3": ("default, click-event loss weight 3 (not 1)", {"click_loss_weight": 3.0}),
 }
 SPLITS = ("in_distribution", "leave_switches_out", "independent_held_out_switches", "out_of_range_slow",
           "out_of_range_fast_hard", "out_of_range_sensor")
