@@ -5,9 +5,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= build/demo
-# A short Stage-1 + readout run (1-2 minutes) so the demo finishes in minutes; the full-size run is
-# `python -m tacmamba train --task button --out DIR` (TrainConfig defaults) or `bench-accuracy`.
-DEMO_TRAIN_FLAGS ?= --stage1-steps 20 --short-steps 300 --readout-steps 400 --window 2000 --episodes 24 --eval-episodes 2
+# The training stage fine-tunes the pretrained checkpoint shipped in the package (tacmamba/pretrained) on generated
+# recordings written as a recording folder, through the same `train --data` a user runs on their own recordings.
+# The full-size run is `python -m tacmamba train --task button --out DIR` (TrainConfig defaults) or `bench-accuracy`.
+DEMO_TRAIN_FLAGS ?= --init default --stage1-steps 20 --readout-steps 150 --short-steps 100 --episodes 64
 
 .PHONY: venv toolchain test demo lint bench clean lerobot-python lerobot-env lerobot-check
 
@@ -70,7 +71,8 @@ demo: venv toolchain
 	$(PY) -m tacmamba demo --out $(DEMO_OUT)/encoder
 	$(PY) -m fingertip_cad build --out $(DEMO_OUT)/cad
 	$(PY) -m fem report --cad $(DEMO_OUT)/cad --out $(DEMO_OUT)/fem --quiet
-	$(PY) -m tacmamba train --task button --out $(DEMO_OUT)/train --overwrite --quiet $(DEMO_TRAIN_FLAGS)
+	$(PY) -m tacmamba data generate --episodes 12 --labelled 4 --ticks 3000 --seed 7 --out $(DEMO_OUT)/recordings --overwrite --quiet
+	$(PY) -m tacmamba train --data $(DEMO_OUT)/recordings --out $(DEMO_OUT)/train --overwrite --quiet $(DEMO_TRAIN_FLAGS)
 	$(PY) -m encoder_export --checkpoint $(DEMO_OUT)/train/encoder.ckpt --out $(DEMO_OUT)/export --overwrite
 	$(PY) -m firmware_sim run --image $(DEMO_OUT)/export/tacmamba.fwimg --profile cortex-m4f-168 --out $(DEMO_OUT)/firmware --overwrite
 	$(PY) -m firmware_sim budget --image $(DEMO_OUT)/export/tacmamba.fwimg --d-models 8,16,32 --n-layers 1,2 --out $(DEMO_OUT)/firmware_budget --overwrite
