@@ -61,11 +61,13 @@ class Fixtures:
     ckpt: Path = field(init=False)
     image: Path = field(init=False)
     recording: Path = field(init=False)
+    recordings: Path = field(init=False)  # a valid recording folder (2 labelled + 1 unlabelled) for train --data
 
     def __post_init__(self):
         self.ckpt = self.root / "encoder" / "encoder_init.ckpt"
         self.image = self.root / "export" / "tacmamba.fwimg"
         self.recording = self.root / "good.npz"
+        self.recordings = self.root / "recs"
 
 
 def _run(args, cwd, timeout=CASE_SECONDS):
@@ -90,6 +92,8 @@ def make_fixtures(root: Path) -> Fixtures:
         ("tacmamba", "demo", "--seconds", "1", "--out", str(root / "encoder")),
         ("encoder_export", "--checkpoint", str(fx.ckpt), "--out", str(root / "export"), "--ticks", "500",
          "--calib-streams", "2", "--calib-ticks", "600", "--eval-episodes", "1", "--eval-ticks", "500"),
+        ("tacmamba", "data", "generate", "--episodes", "3", "--labelled", "2", "--ticks", "600", "--out",
+         str(fx.recordings)),
     ]
     for args in steps:
         code, err, _ = _run(args, root, timeout=900)
@@ -180,11 +184,32 @@ def _both(*planters):
     return plant
 
 
+def _recording_folder(name, extra=None):
+    """{dir}/name: a copy of the valid recording folder, plus one bad recording planted by `extra(folder)`."""
+    def plant(d: Path, fx: Fixtures):
+        shutil.copytree(fx.recordings, d / name)
+        if extra is not None:
+            extra(d / name)
+    return plant
+
+
+def _nan_episode(folder: Path):
+    with np.load(folder / "episode_000000.npz") as z:
+        arrays = dict(z)
+    arrays["force_N"] = arrays["force_N"].astype(np.float64)
+    arrays["force_N"][5] = np.nan
+    np.savez(folder / "episode_000000.npz", **arrays)
+
+
 def _rec_csv(rows):
     return "t_s,force_N\n" + "".join(f"{t},{f}\n" for t, f in rows)
 
 
 T = np.arange(200) / 100.0
+# train --data at the smallest sizes that pass TrainConfig's own checks, so each case reaches the check it names
+# (and a missing check shows up as a 4-s run exiting 0, not as a batch-size refusal)
+TRAIN_DATA_SMALL = ("--stage1-steps", "1", "--short-steps", "1", "--readout-steps", "1", "--episodes", "8",
+                    "--window", "600", "--eval-episodes", "1")
 
 
 def cases() -> list[Case]:
@@ -318,6 +343,68 @@ def cases() -> list[Case]:
              "{dir}/r.npz", "--out", "{dir}/hil"), _npz("r.npz", t_s=np.arange(100) / 50.0, force_N=np.ones(100))),
         Case("stage2 bench: malformed steps", ("stage2", "bench", "--task", "button", "--steps", "abc", "--out",
              "{dir}/s2")),
+        # train --data, data generate --episodes, bench-accuracy --leave-switches-out, fem envelope_rel,
+        # stage2 --policy-hz: each must refuse with exit 2 (usage) or 3 (bad input)
+        Case("train --data: empty folder", ("tacmamba", "train", "--data", "{dir}/recs", "--out", "{dir}/run",
+             *TRAIN_DATA_SMALL), lambda d, fx: (d / "recs").mkdir(), expect_exit=(2, 3)),
+        Case("train --data: a NaN recording", ("tacmamba", "train", "--data", "{dir}/recs", "--out", "{dir}/run",
+             *TRAIN_DATA_SMALL), _recording_folder("recs", _nan_episode), expect_exit=(2, 3)),
+        Case("train --data: a header-only CSV", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
+             "{dir}/run", *TRAIN_DATA_SMALL),
+             _recording_folder("recs", lambda f: (f / "x.csv").write_text("t_s,force_N\n")), expect_exit=(2, 3)),
+        Case("train --data: a pickle-bearing npz", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
+             "{dir}/run", *TRAIN_DATA_SMALL), _both(_recording_folder("recs"), _pickle_npz("recs/evil.npz")),
+             expect_exit=(2, 3)),
+        Case("train --data: --init of a checkpoint with another d_model", ("tacmamba", "train", "--data",
+             "{dir}/recs", "--out", "{dir}/run", "--init", "{fx.ckpt}", "--d-model", "8", *TRAIN_DATA_SMALL),
+             _recording_folder("recs"), expect_exit=(2, 3), notes="the fixture checkpoint has d_model 16"),
+        Case("train --data: --init of a missing file", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
+             "{dir}/run", "--init", "{dir}/nope.ckpt", *TRAIN_DATA_SMALL), _recording_folder("recs"),
+             expect_exit=(2, 3)),
+        Case("train --data: --init of a recording", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
+             "{dir}/run", "--init", "{dir}/recs/episode_000000.npz", *TRAIN_DATA_SMALL), _recording_folder("recs"),
+             expect_exit=(2, 3)),
+        Case("train --data: --val-fraction 1.5", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
+             "{dir}/run", "--val-fraction", "1.5", *TRAIN_DATA_SMALL), _recording_folder("recs"),
+             expect_exit=(2, 3)),
+        Case("train --data: --out is the recording folder", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
+             "{dir}/recs", *TRAIN_DATA_SMALL), _recording_folder("recs"), expect_exit=(2, 3)),
+        Case("data generate: --labelled 5 of --episodes 3", ("tacmamba", "data", "generate", "--episodes", "3",
+             "--labelled", "5", "--out", "{dir}/gen"), expect_exit=(2, 3)),
+        Case("data generate: --episodes -1", ("tacmamba", "data", "generate", "--episodes", "-1", "--out",
+             "{dir}/gen"), expect_exit=(2, 3)),
+        Case("data generate: --labelled -1", ("tacmamba", "data", "generate", "--episodes", "3", "--labelled",
+             "-1", "--out", "{dir}/gen"), expect_exit=(2, 3)),
+        Case("data generate: --episodes 1e9", ("tacmamba", "data", "generate", "--episodes", "1000000000",
+             "--out", "{dir}/gen"), expect_exit=(2, 3)),
+        Case("data generate: --labelled without --episodes", ("tacmamba", "data", "generate", "--labelled", "2",
+             "--out", "{dir}/g.npz"), expect_exit=(2, 3)),
+        Case("data generate: --overwrite over a user's directory", ("tacmamba", "data", "generate", "--episodes",
+             "2", "--ticks", "600", "--out", "{dir}/mine", "--overwrite"), _user_dir("mine"), expect_exit=(2, 3)),
+        Case("bench-accuracy --leave-switches-out: task fries", ("tacmamba", "bench-accuracy",
+             "--leave-switches-out", "--task", "fries", "--tiny", "--out", "{dir}/acc"), expect_exit=(2, 3)),
+        Case("bench-accuracy --leave-switches-out: unknown model", ("tacmamba", "bench-accuracy",
+             "--leave-switches-out", "--models", "nope", "--tiny", "--out", "{dir}/acc"), expect_exit=(2, 3)),
+        Case("bench-accuracy --leave-switches-out: --jobs 0", ("tacmamba", "bench-accuracy",
+             "--leave-switches-out", "--jobs", "0", "--tiny", "--out", "{dir}/acc"), expect_exit=(2, 3)),
+        Case("fem sweep: envelope_rel a string", ("fem", "sweep", "--grid", "{dir}/g.toml", "--out", "{dir}/sw"),
+             _text("g.toml", '[cad.body]\npad_thickness_mm = [3.0]\n\n[fem]\nenvelope_rel = "1e-3"\n'),
+             expect_exit=(2, 3)),
+        Case("fem sweep: envelope_rel negative", ("fem", "sweep", "--grid", "{dir}/g.toml", "--out", "{dir}/sw"),
+             _text("g.toml", "[cad.body]\npad_thickness_mm = [3.0]\n\n[fem]\nenvelope_rel = -1e-3\n"),
+             expect_exit=(2, 3)),
+        Case("fem sweep: envelope_rel nan", ("fem", "sweep", "--grid", "{dir}/g.toml", "--out", "{dir}/sw"),
+             _text("g.toml", "[cad.body]\npad_thickness_mm = [3.0]\n\n[fem]\nenvelope_rel = [1e-3, nan]\n"),
+             expect_exit=(2, 3)),
+        Case("stage2 bench: --policy-hz 5", ("stage2", "bench", "--task", "button", "--policy-hz", "5", "--out",
+             "{dir}/s2"), expect_exit=(2, 3)),
+        Case("stage2 bench: --policy-hz abc", ("stage2", "bench", "--task", "button", "--policy-hz", "abc",
+             "--out", "{dir}/s2"), expect_exit=(2, 3)),
+        Case("stage2 bench: unknown task", ("stage2", "bench", "--task", "nope", "--out", "{dir}/s2"),
+             expect_exit=(2, 3)),
+        Case("stage2 bench: width not a multiple of 4", ("stage2", "bench", "--task", "button", "--width", "6",
+             "--out", "{dir}/s2"), expect_exit=(2, 3)),
+        Case("demo: -1 seconds", ("tacmamba", "demo", "--seconds", "-1"), expect_exit=(2, 3)),
     ]
     return out
 
@@ -355,6 +442,8 @@ def run_case(case: Case, fx: Fixtures, scratch: Path) -> dict:
         "changed_files": changed,
         "traceback": traceback,
         "silent_success": code == 0,
+        "exit_expected": code in case.expect_exit,
+        "expected_exit": list(case.expect_exit),
         "killed": code is None,
         "notes": case.notes,
     }
@@ -365,6 +454,7 @@ def summarize(rows: list[dict]) -> dict:
         "cases": len(rows),
         "tracebacks": sum(r["traceback"] for r in rows),
         "silent_successes": sum(r["silent_success"] for r in rows),
+        "unexpected_exit_codes": sum(not r["exit_expected"] for r in rows),
         "inputs_changed": sum(r["inputs_changed"] for r in rows),
         "killed_by_limits": sum(r["killed"] for r in rows),
         "over_10_s": sum(r["seconds"] > 10 for r in rows),
@@ -376,8 +466,11 @@ def render_markdown(report: dict) -> str:
     s = report["summary"]
     head = (f"# Bad-input matrix\n\n`python benchmarks/bad_input_matrix.py` -- {s['cases']} cases, "
             f"{s['tracebacks']} tracebacks, {s['silent_successes']} exits 0 on bad input, "
-            f"{s['inputs_changed']} inputs or earlier outputs changed, {s['killed_by_limits']} killed by the "
-            f"time/memory limits, {s['over_10_s']} over 10 s (max {s['max_seconds']:.1f} s).\n\n")
+            f"{s['inputs_changed']} inputs or earlier outputs changed, {s['unexpected_exit_codes']} exit codes "
+            f"outside the case's expected set, {s['killed_by_limits']} killed by the "
+            f"time/memory limits, {s['over_10_s']} over 10 s (max {s['max_seconds']:.1f} s). Seconds are wall "
+            f"time on a shared machine (load average {report['load_avg_start']} at the start, "
+            f"{report['load_avg_end']} at the end).\n\n")
     rows = [[r["case"], r["exit_code"], f"{r['seconds']:.1f}", "yes" if r["inputs_changed"] else "",
              "yes" if r["traceback"] else "", r["stderr_first_line"][:140]] for r in report["cases"]]
     return head + markdown_table(["case", "exit", "s", "changed", "traceback", "first stderr line"], rows,
@@ -391,6 +484,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     selected = [c for c in cases() if not args.only or args.only in c.name]
+    load_start = [round(x, 2) for x in os.getloadavg()]
     with tempfile.TemporaryDirectory(prefix="bad_input_") as tmp:
         tmp = Path(tmp)
         fx = make_fixtures(tmp / "fixtures")
@@ -401,7 +495,8 @@ def main(argv=None) -> int:
                 r = rows[-1]
                 print(f"{r['exit_code']!s:>4} {r['seconds']:5.1f}s {'TB ' if r['traceback'] else ''}"
                       f"{'CHANGED ' if r['inputs_changed'] else ''}{r['case']}: {r['stderr_first_line'][:100]}")
-    report = {"cases": rows, "summary": summarize(rows),
+    report = {"cases": rows, "summary": summarize(rows), "machine": "shared (other jobs running)",
+              "load_avg_start": load_start, "load_avg_end": [round(x, 2) for x in os.getloadavg()],
               "limits": {"case_seconds": CASE_SECONDS, "memory_bytes": MEMORY_BYTES, "target_seconds": 10.0}}
     out = Path(args.out)
     atomic_write_json(out, report)
