@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_tasks.decision_timing import check_decision_timing
 from sim_tasks.errors import SimTaskError
 from tactile_data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING, switch_force
 from tactile_data.sensor_model import SensorConfig, apply_sensor
@@ -78,10 +79,7 @@ class ButtonTaskConfig:
     led_noise: float = 0.3
 
     def __post_init__(self) -> None:
-        if not 2 <= self.ticks_per_step <= 100:
-            raise SimTaskError(f"ticks_per_step must be in 2..100, got {self.ticks_per_step}")
-        if not 20 <= self.max_steps <= 1000:
-            raise SimTaskError(f"max_steps must be in 20..1000, got {self.max_steps}")
+        check_decision_timing(self.ticks_per_step, self.max_steps)
         lo, hi = self.hover_gap_mm
         if not 0 <= lo <= hi <= 5:
             raise SimTaskError(f"hover_gap_mm must satisfy 0 <= lo <= hi <= 5 mm, got {self.hover_gap_mm}")

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_tasks.decision_timing import check_decision_timing
 from sim_tasks.errors import SimTaskError
 from tactile_data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING
 from tactile_data.sensor_model import SensorConfig, apply_sensor
@@ -57,10 +58,7 @@ class ClothTaskConfig:
     visual_noise: float = 0.03
 
     def __post_init__(self) -> None:
-        if not 2 <= self.ticks_per_step <= 100:
-            raise SimTaskError(f"ticks_per_step must be in 2..100, got {self.ticks_per_step}")
-        if not 20 <= self.max_steps <= 1000:
-            raise SimTaskError(f"max_steps must be in 20..1000, got {self.max_steps}")
+        check_decision_timing(self.ticks_per_step, self.max_steps)
         lo, hi = self.edge_distance
         if not 0.1 <= lo <= hi <= 10:
             raise SimTaskError(f"edge_distance must satisfy 0.1 <= lo <= hi <= 10, got {self.edge_distance}")
