@@ -142,20 +142,27 @@ def _button_event(rng: np.random.Generator, curves: list[SwitchCurve], curve: Sw
         profs = [one(bottom + rng.uniform(0.0, 0.05)), one(bottom + rng.uniform(0.0, 0.05))]
     else:
         profs = [one(bottom + rng.uniform(0.0, 0.05))]
-    forces, phases, ticks, offset = [], [], [], 0
-    for k, p in enumerate(profs):
-        if k:
-            gap = int(rng.integers(15, 40))   # double press: a short free gap between the two presses
-            forces.append(np.zeros(gap))
-            phases.append(np.zeros(gap, np.int64))
-            offset += gap
-        forces.append(p.force_N)
-        phases.append(p.phase)
-        if p.click_tick is not None:
-            ticks.append(offset + p.click_tick)
-        offset += p.force_N.size
-    return Event(kind=str(kind), force_N=np.concatenate(forces), phase=np.concatenate(phases),
+    gaps = [int(rng.integers(15, 40)) for _ in profs[1:]]   # double press: a short free gap between the two
+    force, phase, ticks = _join_strokes(profs, gaps)
+    return Event(kind=str(kind), force_N=force, phase=phase,
                  event_ticks=ticks, info={"switch": curve.slug, "force_scale": scale})
+
+
+def _join_strokes(strokes, gaps: list[int]):
+    """Concatenate strokes (each with `force_N`, `phase`, `click_tick`) with `gaps[k]` free ticks before stroke
+    k + 1; returns force (ticks,) [N], phase (ticks,) and the click ticks in the joined time."""
+    forces, phases, ticks, offset = [], [], [], 0
+    for k, st in enumerate(strokes):
+        if k:
+            forces.append(np.zeros(gaps[k - 1]))
+            phases.append(np.zeros(gaps[k - 1], np.int64))
+            offset += gaps[k - 1]
+        forces.append(st.force_N)
+        phases.append(st.phase)
+        if st.click_tick is not None:
+            ticks.append(offset + st.click_tick)
+        offset += st.force_N.size
+    return np.concatenate(forces), np.concatenate(phases), ticks
 
 
 def _diverse_button_event(rng: np.random.Generator, ranges: ButtonPressRanges, tactile: SwitchCurve | None,
@@ -166,19 +173,8 @@ def _diverse_button_event(rng: np.random.Generator, ranges: ButtonPressRanges, t
     failed = not use_linear and rng.random() < ranges.failed_fraction
     double = not failed and rng.random() < ranges.double_fraction
     strokes = [button_stroke(rng, ranges, curve, failed) for _ in range(2 if double else 1)]
-    forces, phases, ticks, offset = [], [], [], 0
-    for k, st in enumerate(strokes):
-        if k:
-            gap = int(round(rng.uniform(*ranges.double_gap_ticks)))
-            forces.append(np.zeros(gap))
-            phases.append(np.zeros(gap, np.int64))
-            offset += gap
-        forces.append(st.force_N)
-        phases.append(st.phase)
-        if st.click_tick is not None:
-            ticks.append(offset + st.click_tick)
-        offset += st.force_N.size
-    force = np.concatenate(forces)
+    gaps = [int(round(rng.uniform(*ranges.double_gap_ticks))) for _ in strokes[1:]]
+    force, phase, ticks = _join_strokes(strokes, gaps)
     if use_linear:
         kind = "linear"
     elif double:
@@ -187,7 +183,7 @@ def _diverse_button_event(rng: np.random.Generator, ranges: ButtonPressRanges, t
         kind = "failed"
     else:   # drove well past the switch's travel into the fingertip pad
         kind = "overshoot" if strokes[0].depth_mm > curve.travel_mm + 0.15 else "normal"
-    return Event(kind=kind, force_N=force, phase=np.concatenate(phases), event_ticks=ticks,
+    return Event(kind=kind, force_N=force, phase=phase, event_ticks=ticks,
                  info={"switch": curve.slug, "linear": bool(use_linear)})
 
 
