@@ -46,6 +46,7 @@ import numpy as np
 
 from sim_tasks.decision_timing import check_decision_timing
 from sim_tasks.errors import SimTaskError
+from sim_tasks.true_state import progress_state
 from tactile_data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING, switch_force
 from tactile_data.sensor_model import SensorConfig, apply_sensor
 from tactile_data.switch_curves import SwitchCurve, click_curves
@@ -185,10 +186,7 @@ class ButtonTask:
 
     def true_state(self) -> np.ndarray:
         """(B, 5) float32 ground truth the tactile history stands for: correct clicks one-hot, clicked flag."""
-        s = np.zeros((self.B, STATE_DIM), np.float32)
-        s[np.arange(self.B), np.minimum(self.count, 3)] = 1.0
-        s[:, 4] = self.clicked
-        return s
+        return progress_state(self.count, STATE_DIM - 1, self.clicked)
 
     def subtask(self) -> np.ndarray:
         """(B,) int64 ground-truth sub-task of the coming decision for button k = correct clicks so far: approach

@@ -30,6 +30,7 @@ import numpy as np
 
 from sim_tasks.decision_timing import check_decision_timing
 from sim_tasks.errors import SimTaskError
+from sim_tasks.true_state import progress_state
 from tactile_data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING
 from tactile_data.sensor_model import SensorConfig, apply_sensor
 
@@ -150,11 +151,7 @@ class ClothTask:
 
     def true_state(self) -> np.ndarray:
         """(B, 7) float32: folds done one-hot, edge crossed on this approach, holding fabric."""
-        st = np.zeros((self.B, STATE_DIM), np.float32)
-        st[np.arange(self.B), np.minimum(self.folds, N_FOLDS)] = 1.0
-        st[:, 5] = self.s >= self._edge()
-        st[:, 6] = self.holding
-        return st
+        return progress_state(self.folds, N_FOLDS + 1, self.s >= self._edge(), self.holding)
 
     def subtask(self) -> np.ndarray:
         """(B,) int64 ground-truth sub-task of the coming decision: approach of fold k (2k), pinch and fold of

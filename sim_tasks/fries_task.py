@@ -31,6 +31,7 @@ import numpy as np
 
 from sim_tasks.decision_timing import check_decision_timing
 from sim_tasks.errors import SimTaskError
+from sim_tasks.true_state import progress_state
 from tactile_data.click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING
 from tactile_data.sensor_model import SensorConfig, apply_sensor
 
@@ -137,10 +138,7 @@ class FriesTask:
 
     def true_state(self) -> np.ndarray:
         """(B, 5) float32 ground truth the tactile history stands for: fries in the box one-hot, holding flag."""
-        s = np.zeros((self.B, STATE_DIM), np.float32)
-        s[np.arange(self.B), np.minimum(self.in_box, 3)] = 1.0
-        s[:, 4] = self.holding
-        return s
+        return progress_state(self.in_box, STATE_DIM - 1, self.holding)
 
     def subtask(self) -> np.ndarray:
         """(B,) int64 ground-truth sub-task of the coming decision: pick (3k: to the plate, grasp, re-grasp after a
