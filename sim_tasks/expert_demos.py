@@ -58,11 +58,6 @@ class ExpertDemos:
     tick_count: np.ndarray | None = None
     tick_phase: np.ndarray | None = None
 
-    @property
-    def n_phases(self) -> list[int]:
-        """Number of distinct phase segments each demonstration's steps fall into."""
-        return [int(np.unique(s).size) for s in self.segments]
-
     def decision_ticks(self, i: int) -> np.ndarray:
         """(steps[i],) int64: the last force tick seen before each decision of demonstration i (-1 at step 0)."""
         return np.arange(int(self.steps[i]), dtype=np.int64) * self.ticks_per_step - 1

@@ -78,10 +78,3 @@ def evaluate(task, policy, source: str, encoder, n_positions: int, n_trials: int
     glob, atomic = task.metrics()
     return Rollouts(glob.astype(bool), atomic.astype(float), np.repeat(np.arange(n_positions), n_trials),
                     task.outcomes())
-
-
-def expert_ceiling(task, n_positions: int, n_trials: int, seed: int) -> dict:
-    """The scripted expert (true state) on the evaluation episodes: the best the metrics allow
-    (fries: grasp misses and slips are physics, so atomic success stays below 1 even for it)."""
-    r = evaluate(task, None, "expert", None, n_positions, n_trials, seed)
-    return {"global_success": float(r.global_ok.mean()), "atomic_success": float(r.atomic.mean())}
