@@ -36,8 +36,14 @@ def _run_pool(queue: list[dict], workers: int, on_result: Callable[[dict], None]
         # keep at most `workers` tasks in flight, so a dying worker can only take those with it
         while queue or futures:
             while queue and len(futures) < workers:
-                t = queue.pop(0)
-                futures[ex.submit(task_fn, t)] = t
+                try:
+                    futures[ex.submit(task_fn, queue[0])] = queue[0]
+                except BrokenProcessPool:  # a worker died since the last wait: the pool refuses new tasks
+                    if not futures:  # nothing in flight to blame; the caller goes on with a new pool
+                        ex.shutdown(wait=False, cancel_futures=True)
+                        return []
+                    break
+                queue.pop(0)
             done, _ = wait(futures, return_when=FIRST_COMPLETED)
             broken = False
             for f in done:
