@@ -3,9 +3,10 @@
 Output (in `out_dir`): `fw_kernel.h` (the entry points the runtime and harness use), `fw_model_data.h`
 (#defines for the sizes and for the numbered tick steps of integer_step.tick_steps (`TM_STEP_*`, with the
 `TM_STEP_MARK(step)` hook the step source calls at the start of each step: empty unless a build defines
-it), every integer section of the image as a const array, the per-layer pointer table) and a copy of
-`tacmamba_step.c`, the step itself (spec section 5, sizes taken from the generated defines so loops have
-constant trip counts). Only integer sections are emitted: the float `*.scale` sections stay on the host, so
+it), every integer section of the image as a const array (on Arm each in its own `.tm_weights.<name>`
+section, which the linker script places in SRAM or flash: firmware_sim.weight_placement), the per-layer pointer
+table) and a copy of `tacmamba_step.c`, the step itself (spec section 5, sizes taken from the generated defines so
+loops have constant trip counts). Only integer sections are emitted: the float `*.scale` sections stay on the host, so
 no float can reach the tick path. The image is validated first (integer_step.image_layout.validate_image).
 
 Besides the image's sections it emits tables derived from them for the optimized kernel (the same integers,
@@ -38,6 +39,17 @@ RUNTIME_DIR = Path(__file__).resolve().parent / "c_runtime"
 STEP_SOURCE = RUNTIME_DIR / "tacmamba_step.c"
 INT32_DOT_MAX_TERMS = (2**31 - 1) // (127 * 32768)     # 515
 STEP_MARK_SECTION = ".tm_step_marks"   # (address, TickStep) word pairs of the Arm build's step markers
+WEIGHTS_SECTION_PREFIX = ".tm_weights."   # one input section per table: the linker script places them all
+WEIGHTS_MACRO = "TM_WEIGHTS"
+# Every weight and derived table goes into its own `.tm_weights.<name>` section on Arm builds, so the linker
+# script (c_runtime/cortex_m.ld, the board's .ld) can place the tables in SRAM (copied from flash at reset) or
+# leave them in flash, per build, without touching the C; --gc-sections still drops the tables a kernel never uses.
+WEIGHTS_MACRO_DEF = [
+    "#if defined(__arm__)",
+    f'#define {WEIGHTS_MACRO}(name) __attribute__((section("{WEIGHTS_SECTION_PREFIX}" #name)))',
+    "#else",
+    f"#define {WEIGHTS_MACRO}(name)",
+    "#endif", ""]
 
 _CTYPE = {"int8": "int8_t", "uint8": "uint8_t", "int16": "int16_t", "uint16": "uint16_t", "int32": "int32_t",
           "uint32": "uint32_t", "int64": "int64_t"}
@@ -115,7 +127,8 @@ def _array(name: str, arr: np.ndarray) -> str:
     vals = [_literal(int(v), ctype) for v in flat]
     rows = ",\n".join("    " + ", ".join(vals[i:i + 16]) for i in range(0, len(vals), 16))
     # 4-byte alignment lets the SIMD dot product load four int8 weights with one LDR.
-    decl = f"static const {ctype} {c_ident(name)}[{max(flat.size, 1)}] __attribute__((aligned(4), unused))"
+    decl = (f"static const {ctype} {c_ident(name)}[{max(flat.size, 1)}] {WEIGHTS_MACRO}({c_ident(name)}) "
+            "__attribute__((aligned(4), unused))")
     return f"/* {name}: {list(arr.shape)} */\n{decl} = {{\n{rows}\n}};\n"
 
 
@@ -234,6 +247,7 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
         "#ifndef TM_STEP_MARK",
         "#define TM_STEP_MARK(step) ((void)0)",
         "#endif", "",
+        *WEIGHTS_MACRO_DEF,
         SCAN_EL_STRUCT,
         LAYER_STRUCT,
     ]
@@ -260,7 +274,8 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
                 vals.append(c_ident(sec))
         vals += [f"TM_L{li}_SCAN_EL", f"TM_L{li}_AQ_MAX", f"TM_L{li}_DT_BM"]
         layer_inits.append("    {" + ", ".join(vals) + "}")
-    parts.append("static const tm_layer_t TM_LAYERS[TM_L] = {\n" + ",\n".join(layer_inits) + "\n};")
+    parts.append(f"static const tm_layer_t TM_LAYERS[TM_L] {WEIGHTS_MACRO}(TM_LAYERS) = {{\n"
+                 + ",\n".join(layer_inits) + "\n};")
     # One call per layer with its Delta*A shift (26 + sA - 24, spec 5.3 step 7) as a literal.
     calls = []
     for li in range(L):
@@ -285,7 +300,7 @@ def _exp2_diff_array(diff: np.ndarray) -> str:
     def body(v):
         vals = [str(int(x)) for x in v]
         return ",\n".join("    " + ", ".join(vals[i:i + 12]) for i in range(0, len(vals), 12))
-    decl = "static const int32_t TM_EXP2_DIFF[256] __attribute__((aligned(4), unused))"
+    decl = f"static const int32_t TM_EXP2_DIFF[256] {WEIGHTS_MACRO}(TM_EXP2_DIFF) __attribute__((aligned(4), unused))"
     return ("/* lut.exp2 slopes X[j+1] - X[j] (x 2^9 on DSP cores) */\n"
             "#if defined(__ARM_FEATURE_DSP) && __ARM_FEATURE_DSP \\\n"
             "    && !(defined(TM_KERNEL_REFERENCE) && TM_KERNEL_REFERENCE)\n"
@@ -308,10 +323,12 @@ def _scan_tables(li: int, secs: dict, E: int, N: int) -> str:
             b = int(bsc[e, n])
             cc = (1 << (b - 1)) + (1 << (b + 29))
             rows.append(f"    {{{int(aq[e, n])}, {int(bm[e, n])}, {int(ym[e, n])}, {int(sh[e, n])}u, INT64_C({cc})}}")
-    el = (f"static const tm_scan_el_t TM_L{li}_SCAN_EL[{E * N}] __attribute__((aligned(8), unused)) = {{\n"
+    el = (f"static const tm_scan_el_t TM_L{li}_SCAN_EL[{E * N}] {WEIGHTS_MACRO}(TM_L{li}_SCAN_EL) "
+          "__attribute__((aligned(8), unused)) = {\n"
           + ",\n".join(rows) + "\n};\n")
     mx = ", ".join(str(int(v)) for v in aq.max(axis=1))
-    return el + f"static const int32_t TM_L{li}_AQ_MAX[{E}] __attribute__((aligned(4), unused)) = {{{mx}}};\n"
+    return el + (f"static const int32_t TM_L{li}_AQ_MAX[{E}] {WEIGHTS_MACRO}(TM_L{li}_AQ_MAX) "
+                 f"__attribute__((aligned(4), unused)) = {{{mx}}};\n")
 
 
 def _write(path: Path, text: str) -> None:

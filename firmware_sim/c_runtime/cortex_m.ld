@@ -12,6 +12,7 @@ SECTIONS
     KEEP(*(.fw_entry))
     *(.text*)
     *(.rodata*)
+    *(.tm_weights.*)
     . = ALIGN(4);
   } > FLASH
   _sidata = LOADADDR(.data);

@@ -15,6 +15,7 @@ SECTIONS
   .text : {
     *(.text*)
     *(.rodata*)
+    *(.tm_weights.*)
     . = ALIGN(4);
   } > FLASH
   _sidata = LOADADDR(.data);
