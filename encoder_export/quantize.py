@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import linprog
 
 from integer_step.errors import QuantizationError
 from integer_step.fixed_point import quantize_multiplier, quantize_multipliers
@@ -24,7 +25,7 @@ from tacmamba.encoder import TacMambaEncoder
 
 from .firmware_profile import FirmwareProfile, check_config
 
-__all__ = ["image_encoder_config", "quantize_encoder"]
+__all__ = ["factored_state_scale", "image_encoder_config", "quantize_encoder", "state_scales"]
 
 ACT_MAX = 32767.0
 INPUT_FRAC_BITS = 12
@@ -75,6 +76,7 @@ class _Build:
     fine: float                  # 2^16 for the int32 state variant (spec 5.5), else 1
     sec: dict = field(default_factory=dict)
     scales: dict = field(default_factory=dict)
+    scan_split: dict = field(default_factory=dict)   # per layer: q and the bits of the factored state scale
 
     def weight(self, prefix: str, w: np.ndarray, in_scale, out_scale, bits: int, bias=None) -> None:
         """Per-output-channel int8 weight `prefix.w`, its requantisation `prefix.m`/`.s` from in_scale x weight
@@ -131,17 +133,70 @@ def _quantize_embedding(b: _Build) -> None:
     b.sec["embed.wscale"] = wsc.astype(np.float32)
 
 
-def _layer_scales(b: _Build, li: int) -> tuple[dict, np.ndarray, np.ndarray]:
-    """Per-tensor int16 scales of layer li, and the per-channel dx (E,) and per-element state (E, N) scales."""
+def factored_state_scale(s_en: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rank-1 state scale (QUANTIZATION.md 7): s_en (E, N) > 0 -> (rho (E,), nu (N,)) float64 with
+    rho_e nu_n >= s_en for every element, minimising the bits lost sum_en log2(rho_e nu_n / s_en), max(nu) = 1.
+
+    Why a linear program: in log2 domain (a = log2 rho, b = log2 nu) the objective sum_e N a_e + sum_n E b_n
+    and the constraints a_e + b_n >= log2 s_en are linear, so the optimum is found exactly (HiGHS), where an
+    alternating max-fit (rho_e = max_n s_en / nu_n, then nu) only reaches a coordinate-wise optimum."""
+    ls = np.log2(np.asarray(s_en, np.float64))
+    E, N = ls.shape
+    rows = np.arange(E * N)
+    A = np.zeros((E * N, E + N))
+    A[rows, np.repeat(np.arange(E), N)] = -1.0
+    A[rows, E + np.tile(np.arange(N), E)] = -1.0
+    cost = np.concatenate([np.full(E, float(N)), np.full(N, float(E))])
+    # the gauge (a + c, b - c) leaves the objective unchanged: pin it with b <= 0 (then max b = 0 at the optimum)
+    bounds = [(None, None)] * E + [(None, 0.0)] * N
+    res = linprog(cost, A_ub=A, b_ub=-ls.reshape(-1), bounds=bounds, method="highs")
+    if not res.success:
+        raise QuantizationError(f"factored state scale: the linear program failed ({res.message})")
+    a, b = res.x[:E], res.x[E:]
+    b = b - b.max()
+    # the solver meets the constraints to ~1e-9 in log2: lift each row onto its tightest element exactly
+    a = np.max(ls - b[None, :], axis=1)
+    return 2.0 ** a, 2.0 ** b
+
+
+def state_scales(ranges: dict, li: int, headroom: float, state_headroom: float, fine: float = 1.0):
+    """Layer li's dx scale (E,), per-element least state scale s_en (E, N) and its factored cover (rho, nu):
+    (s_dx, s_en, rho, nu). `fine` is 2^16 for the int32 state variant (spec 5.5), else 1."""
+    s_b = float(_act_scale(ranges[f"L{li}.B"], headroom))
+    s_dx = _act_scale(ranges[f"L{li}.dx"], state_headroom)
+    s_ssm = _act_scale(ranges[f"L{li}.ssm"], state_headroom)
+    # A stored-state LSB finer than one LSB of the input product dx * B buys nothing (elements that calibration
+    # never excited have a ~0 range).
+    s_ssm = np.maximum(s_ssm, 2.0 * s_dx[:, None] * s_b * fine)
+    rho, nu = factored_state_scale(s_ssm)
+    return s_dx, s_ssm, rho, nu
+
+
+def _layer_scales(b: _Build, li: int) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-tensor int16 scales of layer li, the per-channel dx scale (E,) and the factored state scale
+    rho (E,), nu (N,)."""
     sc = {n: float(_act_scale(b.ranges[f"L{li}.{n}"], b.headroom)) for n in LAYER_SCALES}
-    s_dx = _act_scale(b.ranges[f"L{li}.dx"], b.state_headroom)
-    s_ssm = _act_scale(b.ranges[f"L{li}.ssm"], b.state_headroom)
-    # A stored-state LSB finer than one LSB of the input product dx * B buys nothing and would need a
-    # left shift in the update (elements that calibration never excited have a ~0 range).
-    s_ssm = np.maximum(s_ssm, 2.0 * s_dx[:, None] * sc["B"] * b.fine)
+    s_dx, s_en, rho, nu = state_scales(b.ranges, li, b.headroom, b.state_headroom, b.fine)
     for n, v in sc.items():
         b.scales[f"L{li}.{n}"] = v
-    return sc, s_dx, s_ssm
+    lost = np.log2(np.outer(rho, nu) / s_en)
+    b.scan_split[f"L{li}"] = {"bits_lost_mean": float(lost.mean()), "bits_lost_max": float(lost.max())}
+    return sc, s_dx, rho, nu
+
+
+def _scan_split(b: _Build, li: int, sc: dict, s_dx: np.ndarray, rho: np.ndarray, nu: np.ndarray) -> int:
+    """The per-layer split q of the input product dxr (Q(q)) x Bc (Q(30 - q)) (spec 5.3 step 7): balance the two
+    factors' significant bits at their calibrated maxima, within the int32 range of both."""
+    a = float(np.max(ACT_MAX * s_dx / rho))                   # Delta x / rho at the int16 dx saturation point
+    bb = float(np.max(32768.0 * sc["B"] * b.fine / nu))        # |B| <= 2^15
+    hi = math.floor(31.0 - math.log2(a) - 1e-9)                # a 2^q < 2^31
+    lo = math.ceil(math.log2(bb) - 1.0)                        # bb 2^(30 - q) <= 2^31
+    if lo > hi:
+        raise QuantizationError(f"L{li}: the SSM input product needs {math.log2(a) + math.log2(bb):.1f} bits, more "
+                                "than two int32 factors hold")
+    q = min(max(round((30.0 + math.log2(bb) - math.log2(a)) / 2.0), lo), hi)
+    b.scan_split[f"L{li}"].update({"q": int(q), "dxr_bits": math.log2(a) + q, "bc_bits": math.log2(bb) + 30 - q})
+    return int(q)
 
 
 def _quantize_in_proj(b: _Build, L: str, mx: str, sc: dict) -> None:
@@ -172,20 +227,23 @@ def _quantize_x_proj_delta(b: _Build, L: str, mx: str, sc: dict, li: int) -> Non
     b.sec[L + "softplus"] = np.array([mt, st, mv, sv], np.int32)
 
 
-def _quantize_scan(b: _Build, L: str, mx: str, sc: dict, s_dx: np.ndarray, s_ssm: np.ndarray, li: int) -> None:
-    """TickStep.SCAN (5.3.7-8): |A| / ln 2 in Q(sA), dx, the state input and y = C h + D x requantisations."""
+def _quantize_scan(b: _Build, L: str, mx: str, sc: dict, s_dx: np.ndarray, rho: np.ndarray, nu: np.ndarray,
+                   li: int) -> None:
+    """TickStep.SCAN (5.3.7-8): |A| / ln 2 in Q(sA), the factored input dxr x Bc and y = C h + D x."""
     a_abs = np.exp(b.sd[mx + "A_log"]) / LN2                   # |A| / ln 2, (E, N)
     sA = 31 - math.frexp(float(a_abs.max()))[1]
     if sA < 2:
         raise QuantizationError(f"L{li}.A: max |A| = {a_abs.max() * LN2:.3g} too large for Q(sA >= 2)")
     b.sec[L + "A.q"] = np.minimum(np.round(a_abs * 2.0 ** sA), 2**31 - 1).astype(np.int32)
     b.sec[L + "A.shift"] = np.array([sA], np.int32)
-    b.sec[L + "dx.m"], b.sec[L + "dx.s"] = quantize_multipliers(2.0 ** -DELTA_FRAC_BITS * sc["xs"] / s_dx, 15,
-                                                                L + "dx")
-    b.sec[L + "ssm.bm"], b.sec[L + "ssm.bs"] = quantize_multipliers(
-        s_dx[:, None] * sc["B"] * 2.0 ** 30 * b.fine / s_ssm, 31, L + "ssm.b")
-    # one requantisation per state element because each has its own scale
-    b.sec[L + "y.m"], b.sec[L + "y.s"] = quantize_multipliers(s_ssm * sc["C"] / sc["y"], 31, L + "y")
+    q = _scan_split(b, li, sc, s_dx, rho, nu)
+    b.sec[L + "bc.m"], b.sec[L + "bc.s"] = quantize_multipliers(sc["B"] * b.fine * 2.0 ** (30 - q) / nu, 31,
+                                                                L + "bc")
+    b.sec[L + "dxr.m"], b.sec[L + "dxr.s"] = quantize_multipliers(2.0 ** -DELTA_FRAC_BITS * sc["xs"] * 2.0 ** q / rho,
+                                                                  15, L + "dxr")
+    nu_max = float(nu.max())
+    b.sec[L + "cy.m"], b.sec[L + "cy.s"] = quantize_multipliers(nu / nu_max, 31, L + "cy")
+    b.sec[L + "y.m"], b.sec[L + "y.s"] = quantize_multipliers(rho * nu_max * sc["C"] / sc["y"], 15, L + "y")
     E = b.cfg.d_inner
     dq, dsc = _weight_q(b.sd[mx + "D"].reshape(-1, 1))
     b.sec[L + "D.w"] = dq.reshape(E)
@@ -209,16 +267,18 @@ def _quantize_layer(b: _Build, li: int) -> None:
     """One Mamba block's sections, step by step (spec 5.3), in the image's section order."""
     p, L = f"layers.{li}.", f"L{li}."
     mx = p + "mixer."
-    sc, s_dx, s_ssm = _layer_scales(b, li)
+    sc, s_dx, rho, nu = _layer_scales(b, li)
     b.norm(L + "norm", b.sd[p + "norm.weight"], b.scales["resid"], sc["u"])
     _quantize_in_proj(b, L, mx, sc)
     _quantize_conv(b, L, mx, sc)
     _quantize_x_proj_delta(b, L, mx, sc, li)
-    _quantize_scan(b, L, mx, sc, s_dx, s_ssm, li)
+    _quantize_scan(b, L, mx, sc, s_dx, rho, nu, li)
     _quantize_gate(b, L, sc)
     _quantize_out_proj(b, L, mx, sc)
     b.sec[L + "dx.scale"] = s_dx.astype(np.float32)
-    b.sec[L + "ssm.scale"] = s_ssm.astype(np.float32)
+    b.sec[L + "ssm.scale"] = np.outer(rho, nu).astype(np.float32)
+    b.sec[L + "ssm.rho"] = rho.astype(np.float32)
+    b.sec[L + "ssm.nu"] = nu.astype(np.float32)
 
 
 def _header_config(cfg: EncoderConfig, ssm_state_bits: int) -> dict:
@@ -234,6 +294,7 @@ def _meta_section(b: _Build, ssm_state_bits: int, calibration_info: dict | None)
     meta = {"encoder_config": b.cfg.to_dict(), "spec_version": SPEC_VERSION, "headroom": b.headroom,
             "state_headroom": b.state_headroom, "ssm_state_bits": ssm_state_bits,
             "act_scale_names": sorted(b.scales), "act_scales": {k: b.scales[k] for k in sorted(b.scales)},
+            "scan_split": b.scan_split,
             "calibration": calibration_info or {}}
     return np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), np.uint8).copy()
 

@@ -14,7 +14,8 @@ than the calibration's can be worse), the image gets the int32 state. The report
 estimate of the decays,
 
     r_en  = 1 - exp(-Delta_e |A_en|)            Delta_e: median Delta of inner channel e over the calibration
-    db_en = min(0.5 s_en / r_en, max|h_en|)     dead band in real units, at most the element's calibrated range
+    db_en = min(0.5 S_en / r_en, max|h_en|)     dead band in real units, at most the element's calibrated range
+                                                (S_en = rho_e nu_n, the image's factored state scale)
     ratio = ||db|| / ||max|h|||                 over all elements of all layers
 
 a worst case (every slow element frozen at once) that explains a large measured error but overstates a small one.
@@ -25,15 +26,10 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ExportError
+from .quantize import state_scales
 
 AUTO_STATE_ERR_LIMIT = 0.01
 STATE_HEADROOM = 1.5     # quantize_encoder's default state_headroom
-ACT_MAX = 32767.0
-
-
-def _scale(max_abs, headroom: float) -> np.ndarray:
-    m = np.asarray(max_abs, dtype=np.float64) * headroom
-    return np.where(m > 0, m / ACT_MAX, 1e-9)
 
 
 def dead_band_ratio(encoder, ranges: dict, headroom: float = 1.25, state_headroom: float = STATE_HEADROOM) -> dict:
@@ -46,9 +42,8 @@ def dead_band_ratio(encoder, ranges: dict, headroom: float = 1.25, state_headroo
             raise ExportError(f"calibration ranges lack {key!r}: calibrate with encoder_export.calibration_ranges")
         a_abs = np.exp(sd[f"layers.{li}.mixer.A_log"].detach().double().numpy())          # (E, N)
         r = -np.expm1(-np.asarray(ranges[key], np.float64)[:, None] * a_abs)              # 1 - dA
-        s_dx = _scale(ranges[f"L{li}.dx"], state_headroom)
-        s_ssm = np.maximum(_scale(ranges[f"L{li}.ssm"], state_headroom),
-                           2.0 * s_dx[:, None] * float(_scale(ranges[f"L{li}.B"], headroom)))
+        _, _, rho, nu = state_scales(ranges, li, headroom, state_headroom)
+        s_ssm = np.outer(rho, nu)
         h = np.asarray(ranges[f"L{li}.ssm"], np.float64)
         db = np.minimum(0.5 * s_ssm / np.maximum(r, 1e-300), h)
         num_l, den_l = float(np.sum(db ** 2)), float(np.sum(h ** 2))

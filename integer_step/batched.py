@@ -65,13 +65,14 @@ class IntegerStep(StepKernel):
         delta = softplus_q26(dtp, s[L + "softplus"], s["lut.exp2"], s["lut.log1px"])
         sA = int(s[L + "A.shift"][0])                                                      # SCAN, Eq. (2)
         dA = exp2neg_q30(rshift_round(delta[:, :, None] * s[L + "A.q"][None], 26 + sA - 24), s["lut.exp2"])
-        dx = sat16(mulshift(delta * xs, s[L + "dx.m"], s[L + "dx.s"]))
-        inp = mulshift(dx[:, :, None] * B[:, None, :], s[L + "ssm.bm"], s[L + "ssm.bs"])
-        hs = sat(rshift_round(dA * st.ssm[li].astype(I64) + inp, 30), self.state_bits)
+        Bc = sat(mulshift(B, s[L + "bc.m"], s[L + "bc.s"]), 32)                         # B / nu, Q(30 - q)
+        dxr = sat(mulshift(delta * xs, s[L + "dxr.m"], s[L + "dxr.s"]), 32)               # Delta x / rho, Q(q)
+        hs = sat(rshift_round(dA * st.ssm[li].astype(I64) + dxr[:, :, None] * Bc[:, None, :], 30), self.state_bits)
         st.ssm[li] = hs.astype(self.state_dtype)
         if self.state_bits == 32:                  # spec 5.5: y reads the state at its int16 scale
             hs = sat16(rshift_round(hs, 16))
-        yc = np.sum(mulshift(hs * Cm[:, None, :], s[L + "y.m"], s[L + "y.s"]), axis=2)
+        Cy = sat16(mulshift(Cm, s[L + "cy.m"], s[L + "cy.s"]))                             # C nu / max(nu)
+        yc = mulshift(np.einsum("ren,rn->re", hs, Cy), s[L + "y.m"], s[L + "y.s"])
         y = sat16(yc + mulshift(xs * s[L + "D.w"], s[L + "D.m"], s[L + "D.s"]))
         g = silu_int(z, s[L + "silu_z.p"], s[L + "silu_z.o"], s["lut.sigmoid"])            # GATE
         yg = sat16(mulshift(y * g, int(s[L + "gate"][0]), int(s[L + "gate"][1])))

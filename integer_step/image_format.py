@@ -4,7 +4,7 @@ Layout (all integers little-endian; see QUANTIZATION.md section 6 for the sectio
 
     offset  size  type      field
     0       8     char[8]   magic b"TACMFWIM"
-    8       4     uint32    format version (FORMAT_VERSION = 1)
+    8       4     uint32    format version (FORMAT_VERSION = 2)
     12      4     uint32    CRC-32 (IEEE 802.3, zlib.crc32) of bytes [16, total_bytes)
     16      4     uint32    total_bytes (file size)
     20      4     uint32    n_sections
@@ -47,7 +47,9 @@ from .image_layout import validate_image
 from .limits import MAX_IMAGE_BYTES
 
 MAGIC = b"TACMFWIM"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+# Version 1 images hold the per-element state requantisation of spec_version 1, which no kernel runs any more.
+_OLD_VERSIONS = {1: "spec_version 1, one requantisation per SSM state element"}
 ENTRY_BYTES = 48
 NAME_BYTES = 24
 
@@ -70,7 +72,7 @@ CONFIG_FIELDS = (
     "input_frac_bits",       # force input is int32 Q(input_frac_bits) newtons (12)
     "z_frac_bits",           # RevIN output is int32 Q(z_frac_bits) (16)
     "delta_frac_bits",       # Delta is int32 Q(delta_frac_bits) (26)
-    "spec_version",          # version of QUANTIZATION.md the arithmetic follows (1)
+    "spec_version",          # version of QUANTIZATION.md the arithmetic follows (2)
 )
 HEADER_FIXED = 32
 HEADER_BYTES = (HEADER_FIXED + 4 * len(CONFIG_FIELDS) + 7) // 8 * 8
@@ -157,6 +159,11 @@ def unpack_container(blob: bytes, source: str = "<bytes>") -> FirmwareImage:
     magic, version, crc, total, n_sec, table_off, n_cfg = struct.unpack_from("<8sIIIIII", blob, 0)
     if magic != MAGIC:
         raise ImageFormatError(f"{source}: not a TacMamba firmware image (magic {magic!r}, expected {MAGIC!r})")
+    if version in _OLD_VERSIONS:
+        raise ImageFormatError(f"{source}: firmware image format version {version} ({_OLD_VERSIONS[version]}) is no "
+                               f"longer supported; this reader implements version {FORMAT_VERSION} (QUANTIZATION.md "
+                               "spec_version 2, factored state scale): re-export the image with "
+                               "`python -m encoder_export`")
     if version != FORMAT_VERSION:
         raise ImageFormatError(f"{source}: firmware image format version {version}; this reader supports "
                                f"version {FORMAT_VERSION} only")

@@ -20,7 +20,7 @@ from .errors import ImageFormatError
 from .limits import SIZE_LIMITS
 from .lut import exp2_table, log1px_table, sigmoid_table
 
-SPEC_VERSION = 1
+SPEC_VERSION = 2       # 2: factored state scale rho_e nu_n (QUANTIZATION.md 5.3 steps 7-8)
 FIXED_CONFIG = {"act_bits": 16, "weight_bits": 8, "input_frac_bits": 12, "z_frac_bits": 16, "delta_frac_bits": 26,
                 "spec_version": SPEC_VERSION}
 STATE_BITS = (16, 32)
@@ -51,14 +51,16 @@ def expected_sections(config: dict) -> dict[str, tuple[np.dtype, tuple]]:
             L + "dt_proj.w": (I8, (E, R)), L + "dt_proj.b": (I64, (E,)), L + "dt_proj.m": (I32, (E,)),
             L + "dt_proj.s": (I32, (E,)), L + "dt_proj.wscale": (F32, (E,)),
             L + "softplus": (I32, (4,)), L + "A.q": (I32, (E, N)), L + "A.shift": (I32, (1,)),
-            L + "dx.m": (I32, (E,)), L + "dx.s": (I32, (E,)),
-            L + "ssm.bm": (I32, (E, N)), L + "ssm.bs": (I32, (E, N)),
-            L + "y.m": (I32, (E, N)), L + "y.s": (I32, (E, N)),
+            L + "bc.m": (I32, (N,)), L + "bc.s": (I32, (N,)),
+            L + "dxr.m": (I32, (E,)), L + "dxr.s": (I32, (E,)),
+            L + "cy.m": (I32, (N,)), L + "cy.s": (I32, (N,)),
+            L + "y.m": (I32, (E,)), L + "y.s": (I32, (E,)),
             L + "D.w": (I8, (E,)), L + "D.m": (I32, (E,)), L + "D.s": (I32, (E,)), L + "D.wscale": (F32, (E,)),
             L + "silu_z.p": (I32, (2,)), L + "silu_z.o": (I32, (2,)), L + "gate": (I32, (2,)),
             L + "out_proj.w": (I8, (D, E)), L + "out_proj.m": (I32, (D,)), L + "out_proj.s": (I32, (D,)),
             L + "out_proj.wscale": (F32, (D,)),
             L + "dx.scale": (F32, (E,)), L + "ssm.scale": (F32, (E, N)),
+            L + "ssm.rho": (F32, (E,)), L + "ssm.nu": (F32, (N,)),
         })
     out.update({"norm_f.g": (I32, (D,)), "norm_f.eps": (I64, (1,)), "lut.sigmoid": (U16, (513,)),
                 "lut.exp2": (I32, (257,)), "lut.log1px": (I32, (257,)),
@@ -72,8 +74,8 @@ def _requant_pairs(config: dict) -> list[tuple[str, str]]:
     for li in range(int(config["n_layers"])):
         L = f"L{li}."
         pairs += [(L + a, L + b) for a, b in (("in_proj.m", "in_proj.s"), ("conv.m", "conv.s"), ("x_proj.m",
-                  "x_proj.s"), ("dt_proj.m", "dt_proj.s"), ("dx.m", "dx.s"), ("ssm.bm", "ssm.bs"), ("y.m", "y.s"),
-                  ("D.m", "D.s"), ("out_proj.m", "out_proj.s"))]
+                  "x_proj.s"), ("dt_proj.m", "dt_proj.s"), ("bc.m", "bc.s"), ("dxr.m", "dxr.s"), ("cy.m", "cy.s"),
+                  ("y.m", "y.s"), ("D.m", "D.s"), ("out_proj.m", "out_proj.s"))]
     return pairs
 
 

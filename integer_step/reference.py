@@ -70,13 +70,14 @@ class ReferenceStep(StepKernel):
         delta = softplus_q26(dtp, w[L + "softplus"], w["lut.exp2"], w["lut.log1px"])
         sA = int(w[L + "A.shift"][0])                                                      # SCAN, Eq. (2)
         dA = exp2neg_q30(rshift_round(delta[:, None] * w[L + "A.q"], 26 + sA - 24), w["lut.exp2"])
-        dx = sat16(mulshift(delta * xs, w[L + "dx.m"], w[L + "dx.s"]))
-        inp = mulshift(dx[:, None] * B[None, :], w[L + "ssm.bm"], w[L + "ssm.bs"])
-        ssm[:] = sat(rshift_round(dA * ssm.astype(I64) + inp, 30), self.state_bits)
+        Bc = sat(mulshift(B, w[L + "bc.m"], w[L + "bc.s"]), 32)                         # B / nu, Q(30 - q)
+        dxr = sat(mulshift(delta * xs, w[L + "dxr.m"], w[L + "dxr.s"]), 32)               # Delta x / rho, Q(q)
+        ssm[:] = sat(rshift_round(dA * ssm.astype(I64) + dxr[:, None] * Bc[None, :], 30), self.state_bits)
         hs = ssm.astype(I64)
         if self.state_bits == 32:                # spec 5.5: y reads the state on the int16 grid
             hs = sat16(rshift_round(hs, 16))
-        yc = np.sum(mulshift(hs * Cm[None, :], w[L + "y.m"], w[L + "y.s"]), axis=1)
+        Cy = sat16(mulshift(Cm, w[L + "cy.m"], w[L + "cy.s"]))                             # C nu / max(nu)
+        yc = mulshift(hs @ Cy, w[L + "y.m"], w[L + "y.s"])
         y = sat16(yc + mulshift(xs * w[L + "D.w"], w[L + "D.m"], w[L + "D.s"]))
         g = silu_int(z, w[L + "silu_z.p"], w[L + "silu_z.o"], w["lut.sigmoid"])            # GATE
         yg = sat16(mulshift(y * g, int(w[L + "gate"][0]), int(w[L + "gate"][1])))

@@ -65,7 +65,7 @@ def test_bad_crc_version_magic_truncation(tiny_image):
         decode_image(bytes(bad), "bad.fwimg")
     v2 = bytearray(blob)
     struct.pack_into("<I", v2, 8, FORMAT_VERSION + 1)
-    with pytest.raises(ImageFormatError, match="version 2"):
+    with pytest.raises(ImageFormatError, match=f"version {FORMAT_VERSION + 1}; this reader supports"):
         decode_image(bytes(v2))
     with pytest.raises(ImageFormatError, match="magic"):
         decode_image(b"NOTANIMG" + bytes(blob[8:]))
@@ -73,6 +73,15 @@ def test_bad_crc_version_magic_truncation(tiny_image):
         decode_image(bytes(blob[:-8]))
     with pytest.raises(ImageFormatError, match="no section 'zz'"):
         decode_image(bytes(blob))["zz"]
+
+
+def test_a_version_1_image_is_refused_with_a_re_export_hint(tiny_image):
+    old = bytearray(encode_image(tiny_image))
+    struct.pack_into("<I", old, 8, 1)
+    struct.pack_into("<I", old, 12, zlib.crc32(bytes(old[16:])))
+    with pytest.raises(ImageFormatError, match=r"old.fwimg: firmware image format version 1 \(spec_version 1, one "
+                       r"requantisation per SSM state element\) is no longer supported.*re-export"):
+        decode_image(bytes(old), "old.fwimg")
 
 
 def test_bad_section_name_and_dtype():
@@ -93,7 +102,7 @@ def _with_config(image, **words):
     ({"n_layers": 2}, "lacks section"),
     ({"d_state": 8}, "'L0.x_proj.w' has shape"),
     ({"state_bits": 8}, "state_bits = 8"),
-    ({"spec_version": 2}, "spec_version = 2"),
+    ({"spec_version": 1}, "spec_version = 1, this reader implements spec_version = 2"),
     ({"d_model": 100000}, r"d_model = 100000, expected 1 <= d_model <= 1023"),
     ({"d_conv": 1}, "d_conv = 1"),
 ])
@@ -104,7 +113,9 @@ def test_a_header_that_disagrees_with_its_sections_is_refused(tiny_image, words,
 
 @pytest.mark.parametrize("edit, needle", [
     (lambda s: s.__setitem__("L0.in_proj.s", np.full_like(s["L0.in_proj.s"], 70)), "requantisation shift"),
-    (lambda s: s.__setitem__("L0.ssm.bm", s["L0.ssm.bm"][:, :1].copy()), "'L0.ssm.bm' has shape"),  # per-row layout
+    # the per-element output requantisation of spec_version 1
+    (lambda s: s.__setitem__("L0.y.m", np.repeat(s["L0.y.m"][:, None], 4, axis=1)), "'L0.y.m' has shape"),
+    (lambda s: s.__setitem__("L0.ssm.bm", np.zeros((16, 4), np.int32)), "unexpected section"),
     (lambda s: s.__setitem__("L0.conv.w", s["L0.conv.w"].astype(np.int16)), "dtype int16, expected int8"),
     (lambda s: s.__setitem__("lut.exp2", s["lut.exp2"][::-1].copy()), "differs from the spec's table"),
     (lambda s: s.__setitem__("meta.json", np.frombuffer(b"[1]", np.uint8).copy()), "expected an object"),
@@ -140,6 +151,7 @@ FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthChe
 @FUZZ
 @given(cut=st.integers(min_value=0, max_value=11135))
 def test_fuzz_truncation(tiny_blob, cut):
+    cut %= len(tiny_blob)                 # every strict prefix of the image
     assert _decode_or_format_error(tiny_blob[:cut]) is None
 
 

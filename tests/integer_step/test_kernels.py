@@ -107,11 +107,11 @@ def test_pinned_default_image_and_feature(default_image):
     from encoder_export.calibration import tactile_streams
 
     blob = encode_image(default_image)
-    assert (len(blob), image_crc32(blob)) == (47344, 0x57DEFDF8)
+    assert (len(blob), image_crc32(blob)) == (33072, 0x9203825A)
     k = IntegerStep(default_image)
     xq = quantize_input(tactile_streams(1, 300, 1, seed=7)[0])
     st = k.init_state(1)
     for t in range(300):
         f, st = k.step(xq[t:t + 1], st)
     assert f[0, :4].tolist() == [6888, 9364, -4952, -7099]
-    assert int(st.ssm[1].astype(np.int64).sum()) == 59506
+    assert int(st.ssm[1].astype(np.int64).sum()) == 59596
