@@ -9,7 +9,7 @@ arithmetic between Q/DQ pairs is float (QuantizeLinear rounds half to even, the 
 exact float scale, sigmoid / exp / softplus / sqrt are float libm calls). The spec instead requantises by
 an integer multiplier + shift with round half up, evaluates tables with linear interpolation, takes an
 integer square root and keeps RevIN's moments as int64 fixed point; none of those is expressible there, and
-the firmware's int16 recurrent state with one scale per element, fed back from output to input, has no
+the firmware's int16 recurrent state with a factored scale per element, fed back from output to input, has no
 counterpart in its calibration model. The earlier float-QDQ graph built on those lines differed from the
 kernel by median 2 / max 44 feature LSB (teacher-forced), so this graph computes the integers directly.
 
@@ -36,7 +36,8 @@ order):
 
     inputs : x [1, C] float32 force [N]; revin_state [1, C, 4] int64 (m Q32, q Q30, w Q30, K Q12; zeros =
              fresh); conv_state_{i} [C, E, K-1] int16 (scale L{i}.x); ssm_state_{i} [C, E, N] int16, or
-             int32 for the state_bits = 32 variant (scale L{i}.ssm.scale, / 2^16 for int32)
+             int32 for the state_bits = 32 variant (scale L{i}.ssm.scale = outer(ssm.rho, ssm.nu), / 2^16
+             for int32)
     outputs: feature [1, C*D] float32 = DequantizeLinear(int16 feat, scale `feat`); then the new states.
 
 `x` is quantized in the graph with the host's rule (`quantize_input`: round half away from zero of
@@ -307,16 +308,17 @@ def _scan(g: IntGraph, S: dict, L: str, tag: str, li: int, xs: str, B: str, Cm: 
     sA = int(S[L + "A.shift"][0])
     t = g.rshift_round(g.mul(g.op("Unsqueeze", [delta, ax2]), g.const(S[L + "A.q"][None], f"{tag}_Aq")), 26 + sA - 24)
     dA = g.exp2neg_q30(t, tab_exp)
-    dx = g.sat16(g.mulshift(g.mul(delta, xs), S[L + "dx.m"], S[L + "dx.s"], f"{tag}_dx"))
-    inp = g.mulshift(g.mul(g.op("Unsqueeze", [dx, ax2]), g.op("Unsqueeze", [B, ax1])),
-                     S[L + "ssm.bm"], S[L + "ssm.bs"], f"{tag}_ssm_b")
+    bc = g.sat(g.mulshift(B, S[L + "bc.m"], S[L + "bc.s"], f"{tag}_bc"), 32)                  # B / nu
+    dxr = g.sat(g.mulshift(g.mul(delta, xs), S[L + "dxr.m"], S[L + "dxr.s"], f"{tag}_dxr"), 32)  # Delta x / rho
+    inp = g.mul(g.op("Unsqueeze", [dxr, ax2]), g.op("Unsqueeze", [bc, ax1]))
     hs = g.sat(g.rshift_round(g.add(g.mul(dA, g.i64(f"ssm_state_{li}")), inp), 30), state_bits)
     new_states[f"ssm_state_{li}"] = g.op("Cast", [hs], f"{tag}_ssm_new",
                                          to=TensorProto.INT16 if state_bits == 16 else TensorProto.INT32)
     if state_bits == 32:                                   # 5.5: y reads the state on the int16 grid
         hs = g.sat16(g.rshift_round(hs, 16))
-    yc = g.op("ReduceSum", [g.mulshift(g.mul(hs, g.op("Unsqueeze", [Cm, ax1])), S[L + "y.m"], S[L + "y.s"],
-                                       f"{tag}_y"), ax2], keepdims=0)
+    cy = g.sat16(g.mulshift(Cm, S[L + "cy.m"], S[L + "cy.s"], f"{tag}_cy"))                    # C nu / max(nu)
+    yc = g.mulshift(g.op("ReduceSum", [g.mul(hs, g.op("Unsqueeze", [cy, ax1])), ax2], keepdims=0),
+                    S[L + "y.m"], S[L + "y.s"], f"{tag}_y")
     yd = g.mulshift(g.mul(xs, g.weight(S[L + "D.w"], f"{tag}_D_w")), S[L + "D.m"], S[L + "D.s"], f"{tag}_D")
     return g.sat16(g.add(yc, yd))
 
@@ -377,7 +379,7 @@ def build_integer_model(image: FirmwareImage) -> onnx.ModelProto:
     return step_graph_model(g.nodes, g.inits, {"C": C, "D": D, "E": E, "N": N, "K": K, "n_layers": nl},
                             {"revin": TensorProto.INT64, "conv": TensorProto.INT16, "ssm": ssm_t},
                             "tacmamba_step_int16x8_integer", "TacMamba step, int8 weights / int16 activations / "
-                            "int16 SSM state: the integer arithmetic of QUANTIZATION.md spec_version 1, bit-exact "
+                            "int16 SSM state: the integer arithmetic of QUANTIZATION.md spec_version 2, bit-exact "
                             "with the firmware reference kernel", OPSET, "integer ONNX model")
 
 

@@ -263,7 +263,7 @@ def build_qdq_model(image: FirmwareImage, float_tensors=()) -> onnx.ModelProto:
     return step_graph_model(g.nodes, g.inits, {"C": C, "D": D, "E": E, "N": N, "K": K, "n_layers": nl},
                             {"revin": TensorProto.DOUBLE, "conv": TensorProto.FLOAT, "ssm": TensorProto.FLOAT},
                             "tacmamba_step_int16x8_qdq", "TacMamba step, int8 weights / int16 activations QDQ "
-                            "(QUANTIZATION.md spec_version 1), float-QDQ variant", OPSET, "QDQ model")
+                            "(QUANTIZATION.md spec_version 2), float-QDQ variant", OPSET, "QDQ model")
 
 
 def export_qdq(image: FirmwareImage, path) -> onnx.ModelProto:
