@@ -91,6 +91,16 @@ class ScoredEpisode:
     count: np.ndarray
     presses: list[tuple[int, int, bool, int]]
     visible_clicks: int = 0
+    hidden_presses: tuple[int, ...] = ()      # indices into presses: clicks that leave no drop in the force
+
+    def visible_click_count(self) -> np.ndarray:
+        """The count (L,) that a perfect counter of the clicks the force shows would report: the true count
+        without the rises inside the presses of `hidden_presses` (a press owns the ticks up to the next one)."""
+        rise = np.diff(self.count, prepend=0)
+        ends = [s for s, _, _, _ in self.presses[1:]] + [self.count.size]
+        for j in self.hidden_presses:
+            rise[self.presses[j][0]: ends[j]] = 0
+        return np.cumsum(rise)
 
 
 def add_parser(subparsers) -> None:
@@ -141,17 +151,20 @@ def _generator_episodes(curves, n: int, ticks: int, seed: int) -> list[ScoredEpi
         ep = generate_episode(cfg, rng, list(curves))
         presses = [(s, s + e.force_N.size, bool(e.info.get("linear", False)), len(e.event_ticks))
                    for s, e in ep.events]
-        visible = sum(click_visible(ep.true_force_N, s, t) for s, t, _, c in presses if c)
-        out.append(ScoredEpisode(ep.force_N, ep.labels["label_count"], presses, visible))
+        out.append(_scored(ep.force_N, ep.labels["label_count"], presses, ep.true_force_N))
     return out
+
+
+def _scored(force, count, presses, true_force) -> ScoredEpisode:
+    """A ScoredEpisode whose clicked presses are checked for a visible drop in the contact force `true_force`."""
+    hidden = tuple(j for j, (s, t, _, c) in enumerate(presses) if c and not click_visible(true_force, s, t))
+    return ScoredEpisode(force, count, presses, sum(1 for p in presses if p[3]) - len(hidden), hidden)
 
 
 def _independent_episodes(cfg: PressProcessConfig, curves, n: int, ticks: int, seed: int) -> list[ScoredEpisode]:
     eps = generate_press_episodes(replace(cfg, length_ticks=ticks), n, seed, list(curves))
-    return [ScoredEpisode(e.force_N, e.label_count, [(p.start_tick, p.end_tick, not p.tactile, p.clicks)
-                                                     for p in e.presses],
-                          sum(click_visible(e.true_force_N, p.start_tick, p.end_tick) for p in e.presses if p.clicks))
-            for e in eps]
+    return [_scored(e.force_N, e.label_count, [(p.start_tick, p.end_tick, not p.tactile, p.clicks) for p in e.presses],
+                    e.true_force_N) for e in eps]
 
 
 def build_splits(split, n: int, ticks: int) -> list[tuple[str, str, list[ScoredEpisode]]]:
@@ -209,7 +222,11 @@ def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -
                 fails["missed_click"] += 1
             elif clicks == 0 and got > 0:
                 fails["unclicked_press_counted"] += 1
+    seen = np.stack([clip_count(e.visible_click_count(), n_count) for e in episodes])
     return {"count_accuracy": float(np.mean(pred == true)),
+            # the per-tick accuracy of a perfect counter of the clicks the force signal shows: what any
+            # force-only model can reach on this split
+            "visible_click_ceiling": float(np.mean(seen == true)),
             "final_count_accuracy": float(np.mean(pred[:, -1] == true[:, -1])),
             "failures": fails, "presses": n_press, "linear_presses": n_linear, "clicks": n_clicks,
             "clicked_presses": n_clicked,
@@ -315,9 +332,12 @@ def _ranges_lines(r: dict | None) -> list[str]:
 
 
 def report_markdown(report: dict) -> str:
-    headers = ["Split", "Model", "Per-tick count acc.", "Final count exact", "Presses (linear)", "Clicked (visible)",
-               "Linear counted", "Double count", "Missed click", "Unclicked counted", "Target"]
-    rows = [[r["name"], r["model"], f"{100 * r['count_accuracy']:.1f}%", f"{100 * r['final_count_accuracy']:.0f}%",
+    headers = ["Split", "Model", "Per-tick count acc.", "Visible-click ceiling", "Final count exact",
+               "Presses (linear)", "Clicked (visible)", "Linear counted", "Double count", "Missed click",
+               "Unclicked counted", "Target"]
+    rows = [[r["name"], r["model"], f"{100 * r['count_accuracy']:.1f}%",
+             f"{100 * r['visible_click_ceiling']:.1f}%" if "visible_click_ceiling" in r else "-",
+             f"{100 * r['final_count_accuracy']:.0f}%",
              f"{r['presses']} ({r['linear_presses']})",
              f"{r['clicked_presses']} ({r['clicked_presses_with_visible_drop']})",
              *(str(r["failures"][k]) for k in FAILURE_KINDS), _met(r)]
@@ -327,13 +347,15 @@ def report_markdown(report: dict) -> str:
     sw = report["switch_split"]
     lines = ["# Generalization: counting clicks on switches and press processes not trained on", "",
              f"Command: `{report['command']}`", "",
-             markdown_table(headers, rows, "llrrrrrrrrl"), "",
+             markdown_table(headers, rows, "llrrrrrrrrrl"), "",
              f"{p['test_episodes']} test episodes of {p['ticks']} ticks (100 Hz) per split. Per-tick: "
              f"{p['count_accuracy']}. Final: {p['final_count_accuracy']}. A press owns the ticks up to the next "
              "press; its predicted count increment is compared with its true clicks. Clicked (visible): presses "
              "that click, and those of them that still show a >= 5% force drop below the running maximum in "
              "the contact force (after the fingertip low-pass, before sensor noise): the clicks the force signal "
-             "carries at all.", "",
+             "carries at all. Visible-click ceiling: the per-tick accuracy of a perfect counter of those visible "
+             "clicks (the true count without the rises of the presses whose click shows no drop), the most a "
+             "force-only model can reach on the split.", "",
              "Splits:", "", *(f"- `{n}`: {d}" for n, d in desc), "",
              f"Switch split (seed {sw['seed']}): held-out tactile {', '.join(sw['test_tactile'])}; held-out linear "
              f"{', '.join(sw['test_linear'])}. Training uses the project's generator on the training switches only.",

@@ -80,3 +80,14 @@ def test_out_of_range_splits_lie_outside_the_training_ranges():
     assert r["lowpass_hz_per_stage"][0] >= OOD_SENSOR.lowpass_hz[1]
     assert r["white_noise_N"][1] <= OOD_SENSOR.white_noise_N[0]
     assert r["drift_slope_N_per_s"][1] <= OOD_SENSOR.drift_N_per_s[0]
+
+
+def test_visible_click_ceiling_drops_the_hidden_clicks_from_the_count():
+    count = np.zeros(100, np.int64)
+    count[15:] = 1                         # a visible click at tick 15
+    count[75:] = 2                         # a click at tick 75 whose force shows no drop
+    presses = [(10, 30, False, 1), (40, 60, True, 0), (70, 90, False, 1)]
+    ep = ScoredEpisode(np.zeros(100, np.float32), count, presses, visible_clicks=1, hidden_presses=(2,))
+    assert ep.visible_click_count().tolist() == [0] * 15 + [1] * 85
+    s = score_split(count[None].copy(), [ep], n_count=8)
+    assert s["count_accuracy"] == 1.0 and s["visible_click_ceiling"] == 0.75   # wrong from tick 75 on
