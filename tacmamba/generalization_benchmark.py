@@ -224,8 +224,8 @@ def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -
                 fails["unclicked_press_counted"] += 1
     seen = np.stack([clip_count(e.visible_click_count(), n_count) for e in episodes])
     return {"count_accuracy": float(np.mean(pred == true)),
-            # the per-tick accuracy of a perfect counter of the clicks the force signal shows: what any
-            # force-only model can reach on this split
+            # the per-tick accuracy of a perfect counter of the drops the force signal shows; beyond it a model
+            # must infer clicks from the press shape alone
             "visible_click_ceiling": float(np.mean(seen == true)),
             "final_count_accuracy": float(np.mean(pred[:, -1] == true[:, -1])),
             "failures": fails, "presses": n_press, "linear_presses": n_linear, "clicks": n_clicks,
@@ -354,8 +354,8 @@ def report_markdown(report: dict) -> str:
              "that click, and those of them that still show a >= 5% force drop below the running maximum in "
              "the contact force (after the fingertip low-pass, before sensor noise): the clicks the force signal "
              "carries at all. Visible-click ceiling: the per-tick accuracy of a perfect counter of those visible "
-             "clicks (the true count without the rises of the presses whose click shows no drop), the most a "
-             "force-only model can reach on the split.", "",
+             "drops (the true count without the rises of the presses whose click shows none); a model beats it "
+             "only by inferring a click from the press's shape where no drop shows.", "",
              "Splits:", "", *(f"- `{n}`: {d}" for n, d in desc), "",
              f"Switch split (seed {sw['seed']}): held-out tactile {', '.join(sw['test_tactile'])}; held-out linear "
              f"{', '.join(sw['test_linear'])}. Training uses the project's generator on the training switches only.",
