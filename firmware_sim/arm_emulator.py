@@ -12,6 +12,11 @@ each distinct block is decoded once by thumb_decode into instruction classes. Te
 count against an independent per-instruction hook. A block that does not start where the previous
 one ended was entered by a taken branch, which the cycle model charges a pipeline refill. Per tick we
 therefore know exactly how many instructions ran and their class mix (loads, multiplies, branches).
+
+Memory: the emulator maps the part of the profile the image was linked for (mcu_profiles.MemoryMap: its flash,
+its SRAM and any further RAM such as the STM32F405's CCM), nothing more, so an access outside the part faults.
+The stack starts at the top of the SRAM. The reset call (fw_reset: weight tables to SRAM when the build placed
+them there, .data, .bss) is counted too (`reset_counts`).
 """
 
 from __future__ import annotations
@@ -28,12 +33,10 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FirmwareSimError
+from .mcu_profiles import MemoryMap, memory_for_cpu
 from .thumb_decode import CLASSES, classify_block
 
-FLASH_BASE = 0x08000000
-FLASH_SIZE = 1 << 20
-RAM_BASE = 0x20000000
-RAM_SIZE = 192 * 1024
+PAGE = 4096                     # unicorn maps whole 4 KB pages
 STOP_ADDR = 0x0000F000          # LR target: a mapped, never-executed page marks "call returned"
 ENTRY_MAGIC = 0x544D4657
 ENTRY_VERSION = 2
@@ -116,9 +119,10 @@ class CortexMEmulator:
     """One emulated MCU with the kernel image loaded; `tick(sample)` runs one step and counts it."""
 
     def __init__(self, binary: Path | bytes, cpu: str = "cortex-m4", count: bool = True,
-                 step_marks: dict[int, int] | None = None):
+                 step_marks: dict[int, int] | None = None, memory: MemoryMap | None = None):
         """`step_marks` {address: TickStep value} (step_breakdown.read_step_marks of a marked build): each counted
-        call also splits its instructions by tick step (CallCount.steps)."""
+        call also splits its instructions by tick step (CallCount.steps). `memory`: the part the image was linked
+        for (default: the emulated profile of `cpu`, mcu_profiles.memory_for_cpu)."""
         try:
             import unicorn
             from unicorn import arm_const
@@ -130,17 +134,22 @@ class CortexMEmulator:
         self._uc_mod = unicorn
         self._arm = arm_const
         image = binary if isinstance(binary, bytes) else Path(binary).read_bytes()
-        if len(image) > FLASH_SIZE:
-            raise FirmwareSimError(f"image of {len(image)} bytes does not fit the {FLASH_SIZE}-byte flash")
+        self.memory = memory = memory or memory_for_cpu(cpu)
+        if len(image) > memory.flash_bytes:
+            raise FirmwareSimError(f"image of {len(image)} bytes does not fit the {memory.part}'s "
+                                   f"{memory.flash_bytes}-byte flash")
+        self.ram_base, self.ram_size = memory.sram_base, memory.sram_bytes
         self.cpu = cpu
         self.name = f"unicorn {unicorn.__version__} ({UNICORN_CPU[cpu].removeprefix('UC_CPU_ARM_').lower()})"
         uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
         uc.ctl_set_cpu_model(getattr(arm_const, UNICORN_CPU[cpu]))
         uc.mem_map(0, 0x10000)                       # holds STOP_ADDR
-        uc.mem_map(FLASH_BASE, FLASH_SIZE)
-        uc.mem_map(RAM_BASE, RAM_SIZE)
-        uc.mem_write(FLASH_BASE, image)
-        uc.mem_write(RAM_BASE, bytes([STACK_PAINT]) * RAM_SIZE)
+        uc.mem_map(memory.flash_base, -(-memory.flash_bytes // PAGE) * PAGE)
+        uc.mem_map(self.ram_base, -(-self.ram_size // PAGE) * PAGE)
+        for _, base, size in memory.other_ram:
+            uc.mem_map(base, -(-size // PAGE) * PAGE)
+        uc.mem_write(memory.flash_base, image)
+        uc.mem_write(self.ram_base, bytes([STACK_PAINT]) * self.ram_size)
         self.uc = uc
         self.entry = self._read_entry(image)
         self._block_info: dict[tuple[int, int], tuple[int, Counter]] = {}
@@ -159,7 +168,7 @@ class CortexMEmulator:
                 self._install_native_hook(lib)
             else:
                 uc.hook_add(unicorn.UC_HOOK_BLOCK, self._on_block)
-        self.call(self.entry.reset)
+        _, self.reset_counts = self.call(self.entry.reset)
         self.call(self.entry.init)
 
     @staticmethod
@@ -206,7 +215,7 @@ class CortexMEmulator:
         regs = [a.UC_ARM_REG_R0, a.UC_ARM_REG_R1, a.UC_ARM_REG_R2, a.UC_ARM_REG_R3]
         for reg, val in zip(regs, args):
             uc.reg_write(reg, int(val) & 0xFFFFFFFF)
-        uc.reg_write(a.UC_ARM_REG_SP, RAM_BASE + RAM_SIZE)
+        uc.reg_write(a.UC_ARM_REG_SP, self.ram_base + self.ram_size)
         uc.reg_write(a.UC_ARM_REG_LR, STOP_ADDR | 1)
         self._trace.clear()
         if self._native is not None:
@@ -271,9 +280,13 @@ class CortexMEmulator:
 
     def stack_bytes_used(self) -> int:
         """High-water mark of the stack since load, from the painted RAM (bytes below the top touched)."""
-        ram = bytes(self.uc.mem_read(RAM_BASE, RAM_SIZE))
-        bss_end = self.entry.ram_end - RAM_BASE
-        for i in range(bss_end, RAM_SIZE):
+        ram = bytes(self.uc.mem_read(self.ram_base, self.ram_size))
+        bss_end = self.entry.ram_end - self.ram_base
+        for i in range(bss_end, self.ram_size):
             if ram[i] != STACK_PAINT:
-                return RAM_SIZE - i
+                return self.ram_size - i
         return 0
+
+    def read(self, address: int, n: int) -> bytes:
+        """`n` bytes of emulated memory at `address` (flash or RAM)."""
+        return bytes(self.uc.mem_read(address, n))

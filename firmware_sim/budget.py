@@ -12,6 +12,12 @@ is not emulated: it reuses the ARMv7E-M counts with its ISA factor (instruction_
 Without the Arm toolchain the sweep falls back to `cycle_estimate` (fitted on emulator measurements of this
 kernel; such rows keep source "model", carry extra["estimate"] = True, are labelled "estimate" in the table and
 count as fitting only when their high bound fits).
+
+Memory: every build is linked for its profile's part (mcu_profiles.MemoryMap) and places its weight tables per
+weight_placement (SRAM when tables + runtime RAM + stack reserve fit the part's SRAM with the margin, else
+flash); only weights left in flash pay the flash wait states per tick. A row fits only when its build fits the
+part too (`fits_memory`: RAM, and flash where the link measured it; a build the linker refused counts as not
+fitting and keeps the estimate's cycles, labelled so).
 """
 
 from __future__ import annotations
@@ -24,9 +30,10 @@ from pathlib import Path
 import numpy as np
 
 from .cross_build import have_arm_gcc
-from .cycle_estimate import estimate_kernel_cycles
+from .cycle_estimate import estimate_kernel_cycles, estimate_placement
 from .errors import FirmwareSimError
 from .mcu_profiles import PROFILES, MCUProfile
+from .weight_placement import STACK_RESERVE_BYTES, choose_placement
 
 DEFAULT_D_MODELS = (8, 16, 32, 64, 128)
 DEFAULT_N_LAYERS = (1, 2, 4)
@@ -44,6 +51,9 @@ class KernelMeasure:
     bit_exact: bool | None
     text_bytes: int = 0
     stack_bytes: int = 0
+    weight_table_bytes: int = 0
+    runtime_ram_bytes: int = 0       # .data + .bss without the weight tables
+    flash_image_bytes: int = 0
 
 
 @dataclass
@@ -59,8 +69,12 @@ class BudgetRow:
     period_cycles: int
     clock_hz: int
     ram_state_bytes: int
-    flash_weight_bytes: int
+    flash_weight_bytes: int         # the image's integer weight bytes (charged wait states only if weights_in flash)
     extra: dict = field(default_factory=dict)
+    weights_in: str = "flash"
+    ram_used_bytes: int = 0         # SRAM before the stack: runtime RAM + the tables when in SRAM (bytes)
+    sram_bytes: int = 0             # the part's SRAM (bytes)
+    fits_memory: bool = True        # RAM (with the stack reserve) and, where linked, flash of the part
 
     @property
     def ms(self) -> float:
@@ -77,7 +91,10 @@ class BudgetRow:
 
     @property
     def fits(self) -> bool:
-        """Nominal cycles within the period; for an estimate the high bound must fit too."""
+        """Nominal cycles within the period and the build within the part's memory; for an estimate the high bound
+        must fit too."""
+        if not self.fits_memory:
+            return False
         if self.estimate:
             return self.fits_high
         return self.cycles["nominal"] <= self.period_cycles
@@ -148,7 +165,10 @@ def measure_kernel(image, cpu: str, xq: np.ndarray, warmup: np.ndarray | None = 
                 best = cnt
         return KernelMeasure(cpu=cpu, instructions_max=best.instructions, classes=best.classes,
                              taken_branches=best.taken_branches, bit_exact=exact if ref is not None else None,
-                             text_bytes=build.text_bytes, stack_bytes=emu.stack_bytes_used())
+                             text_bytes=build.text_bytes, stack_bytes=emu.stack_bytes_used(),
+                             weight_table_bytes=build.weight_table_bytes,
+                             runtime_ram_bytes=build.placement.runtime_ram_bytes,
+                             flash_image_bytes=build.flash_image_bytes)
 
 
 def _tick_cycles(profile: MCUProfile, kernel_cycles: dict, n_out: int) -> dict:
@@ -157,8 +177,11 @@ def _tick_cycles(profile: MCUProfile, kernel_cycles: dict, n_out: int) -> dict:
                 + frame * profile.frame_cycles_per_byte.at(b)) for b in ("nominal", "low", "high")}
 
 
-def rows_for_image(image, measures: dict[str, KernelMeasure] | None, tick_rate_hz: float = 100.0) -> list[BudgetRow]:
-    """One BudgetRow per profile for this image; `measures` maps build cpu -> KernelMeasure (None: model)."""
+def rows_for_image(image, measures: dict[str, KernelMeasure] | None, tick_rate_hz: float = 100.0,
+                   link_errors: dict[str, str] | None = None) -> list[BudgetRow]:
+    """One BudgetRow per profile for this image; `measures` maps build cpu -> KernelMeasure (None: model);
+    `link_errors` build cpu -> the linker's refusal (the image does not fit that part): such rows take the
+    estimate's cycles and do not fit."""
     from encoder_export.quantize import image_encoder_config
     from integer_step.image_layout import flash_weight_bytes, ram_state_bytes
     from tacmamba.model_cost import step_cost
@@ -166,26 +189,44 @@ def rows_for_image(image, measures: dict[str, KernelMeasure] | None, tick_rate_h
     cfg = image_encoder_config(image)
     macs = step_cost(cfg).macs
     fwb = flash_weight_bytes(image)
+    rsb = ram_state_bytes(image)
     rows = []
     for p in PROFILES.values():
         period = int(round(p.clock_hz / tick_rate_hz))
         m = (measures or {}).get(p.build_cpu)
+        link_error = (link_errors or {}).get(p.build_cpu)
+        fits_flash = True
         if m is not None:
-            kc = {b: p.cycles_for(m.classes, m.taken_branches, fwb, b) for b in ("nominal", "low", "high")}
+            # the measured build's tables and RAM, placed by the rule on this profile's part
+            placement = choose_placement(p.memory, m.weight_table_bytes, m.runtime_ram_bytes)
+            in_flash = fwb if placement.weights_in == "flash" else 0
+            kc = {b: p.cycles_for(m.classes, m.taken_branches, in_flash, b) for b in ("nominal", "low", "high")}
             src = "emulator" if p.emulated else "model"
             instr = m.instructions_max
             extra = {"bit_exact": m.bit_exact, "text_bytes": m.text_bytes, "stack_bytes": m.stack_bytes,
-                     "cpi": kc["nominal"] / max(instr, 1)}
+                     "cpi": kc["nominal"] / max(instr, 1), "weight_table_bytes": m.weight_table_bytes,
+                     "flash_image_bytes": m.flash_image_bytes}
+            fits_flash = m.flash_image_bytes <= p.memory.flash_bytes
+            stack = max(m.stack_bytes, 0)
         else:
             # No emulator: the estimate fitted on emulator measurements of this kernel (cycle_estimate).
-            kc = estimate_kernel_cycles(p.name, image.config)
+            kc = estimate_kernel_cycles(p.name, image.config, fwb, rsb)
+            placement = estimate_placement(p.name, image.config, fwb, rsb)
             src, instr = "model", None
             extra = {"estimate": True, "cycle_model": "estimate calibrated on emulator measurements of this kernel "
                                                       "(firmware_sim/cycle_estimate.py)"}
+            stack = 0
+            if link_error is not None:
+                extra["link_error"] = link_error
+                fits_flash = False
+        extra["weight_placement"] = placement.as_dict()
+        fits_ram = placement.ram_used_bytes + max(stack, STACK_RESERVE_BYTES) <= p.memory.sram_bytes
         rows.append(BudgetRow(profile=p.name, d_model=cfg.d_model, n_layers=cfg.n_layers, macs=macs,
                               instructions=instr, cycles=_tick_cycles(p, kc, cfg.feature_dim),
                               kernel_cycles=kc["nominal"], source=src, period_cycles=period, clock_hz=p.clock_hz,
-                              ram_state_bytes=ram_state_bytes(image), flash_weight_bytes=fwb, extra=extra))
+                              ram_state_bytes=rsb, flash_weight_bytes=fwb, extra=extra,
+                              weights_in=placement.weights_in, ram_used_bytes=placement.ram_used_bytes,
+                              sram_bytes=p.memory.sram_bytes, fits_memory=bool(fits_ram and fits_flash)))
     return rows
 
 
@@ -202,11 +243,18 @@ def sweep(d_models=DEFAULT_D_MODELS, n_layers=DEFAULT_N_LAYERS, n_ticks: int = 6
             if progress is not None:
                 progress(f"d_model={d} n_layers={nl}")
             image = build_image(d, nl)
-            measures = None
+            measures, link_errors = None, {}
             if use_emulator:
-                measures = {cpu: measure_kernel(image, cpu, xq, warmup=warm, check_reference=(d <= 32))
-                            for cpu in cpus}
-            rows += rows_for_image(image, measures)
+                measures = {}
+                for cpu in cpus:
+                    try:
+                        measures[cpu] = measure_kernel(image, cpu, xq, warmup=warm, check_reference=(d <= 32))
+                    except FirmwareSimError as exc:
+                        if "overflowed" not in str(exc) and "will not fit in region" not in str(exc):
+                            # only "the image does not fit the part" is a result; anything else is a bug
+                            raise
+                        link_errors[cpu] = str(exc).splitlines()[-1]
+            rows += rows_for_image(image, measures, link_errors=link_errors)
     return rows
 
 
@@ -216,18 +264,22 @@ def _fmt_ms(c: float, clock: int) -> str:
 
 def table_markdown(rows: list[BudgetRow]) -> str:
     head = ("| profile | d_model | n_layers | MACs/tick | instr/tick | kernel cycles/MAC | tick ms (low-high) "
-            "| util % | fits 10 ms | margin ms | source |\n|---|---|---|---|---|---|---|---|---|---|---|")
+            "| util % | fits 10 ms | margin ms | weights | RAM KiB (of) | source |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in sorted(rows, key=lambda r: (r.profile, r.d_model, r.n_layers)):
         band = f"{r.ms:.3f} ({_fmt_ms(r.cycles['low'], r.clock_hz)}-{_fmt_ms(r.cycles['high'], r.clock_hz)})"
-        if r.estimate:
+        if not r.fits_memory:
+            fit = "**NO** (does not fit the part's memory)"
+        elif r.estimate:
             fit = "yes (estimate)" if r.fits_high else "**NO** (estimate; high bound over)"
         else:
             fit = "yes" if r.fits and r.fits_high else ("yes (nominal; high bound over)" if r.fits else "**NO**")
         src = "estimate" if r.estimate else r.source
         lines.append(f"| {r.profile} | {r.d_model} | {r.n_layers} | {r.macs} | "
                      f"{r.instructions if r.instructions is not None else '-'} | {r.cycles_per_mac:.2f} | {band} | "
-                     f"{100 * r.utilization:.1f} | {fit} | {r.margin_ms:+.3f} | {src} |")
+                     f"{100 * r.utilization:.1f} | {fit} | {r.margin_ms:+.3f} | {r.weights_in} | "
+                     f"{r.ram_used_bytes / 1024:.1f} ({r.sram_bytes // 1024}) | {src} |")
     return "\n".join(lines)
 
 

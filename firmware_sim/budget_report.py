@@ -2,7 +2,9 @@
 
 The JSON holds one object per (profile, model size) row: cycles per tick {nominal, low, high} (ISR + ADC read +
 kernel + frame, cycles of the profile clock), ms per tick, utilization of the 10 ms period (1.0 = all of it),
-fits / fits_high (nominal / high bound within the period), margin_ms, RAM state and flash weight bytes.
+fits / fits_high (nominal / high bound within the period), margin_ms, RAM state and flash weight bytes, and the
+weight placement: weights_in ("sram" | "flash"), ram_used_bytes (runtime RAM + the tables when in SRAM), the part's
+sram_bytes and fits_memory.
 """
 
 from __future__ import annotations
@@ -41,11 +43,17 @@ def budget_markdown(spec: SweepSpec, rows, image_rows, best: dict) -> str:
              f"run for {spec.ticks} ticks (after 4 warm-up ticks) of a button-press stream on the emulated core "
              "(unicorn); the max instruction mix of those ticks is converted to cycles with the profile's cycle "
              "table (firmware_sim/mcu_profiles.py, sources cited there). Tick time = ISR + ADC read + kernel + "
-             "state frame encoding; low-high is the band of the cycle-table constants. ESP32-S3 is modelled "
+             "state frame encoding; low-high is the band of the cycle-table constants. Each build is linked for "
+             "its profile's part and keeps its weight tables in SRAM (copied from flash at reset, no flash wait "
+             "states per tick) when they fit with the margin of firmware_sim/weight_placement.py, else in flash "
+             "(column weights; RAM = .data + .bss + the tables in SRAM, of the part's SRAM). ESP32-S3 is modelled "
              "from the ARMv7E-M count (no Xtensa emulator): source `model`.", "",
-             "## Profiles", "", "| profile | core | clock | cycle model | notes |", "|---|---|---|---|---|"]
+             "## Profiles", "", "| profile | core | clock | part: flash, SRAM | cycle model | notes |",
+             "|---|---|---|---|---|---|"]
     for p in PROFILES.values():
-        lines.append(f"| {p.name} | {p.core} | {p.clock_hz / 1e6:g} MHz | {p.reference} | {p.notes or '-'} |")
+        m = p.memory
+        lines.append(f"| {p.name} | {p.core} | {p.clock_hz / 1e6:g} MHz | {m.part}: {m.flash_bytes // 1024} KiB, "
+                     f"{m.sram_bytes // 1024} KiB ({m.source}) | {p.reference} | {p.notes or '-'} |")
     lines += ["", "## Sweep", "", table_markdown(rows), ""]
     if image_rows:
         lines += [f"## Image `{spec.image}`", "", table_markdown(image_rows), ""]
@@ -67,7 +75,9 @@ def budget_json(rows) -> dict:
                           instructions=r.instructions, cycles=r.cycles, kernel_cycles=r.kernel_cycles, ms=r.ms,
                           utilization=r.utilization, fits=r.fits, fits_high=r.fits_high, margin_ms=r.margin_ms,
                           source=r.source, ram_state_bytes=r.ram_state_bytes,
-                          flash_weight_bytes=r.flash_weight_bytes, extra=r.extra) for r in rows]}
+                          flash_weight_bytes=r.flash_weight_bytes, weights_in=r.weights_in,
+                          ram_used_bytes=r.ram_used_bytes, sram_bytes=r.sram_bytes, fits_memory=r.fits_memory,
+                          extra=r.extra) for r in rows]}
 
 
 def write_budget_report(md_path: Path, spec: SweepSpec, rows, image_rows, best: dict) -> Path:

@@ -9,11 +9,20 @@ table, requantisations), which is most of the tick and which the MAC count does 
 `python benchmarks/cycle_estimate_calibration.py` (reports/cycle_estimate_calibration.json) on the emulated
 Cortex-M4/M7/M0+ builds; each bound's fit is widened by its largest relative residual on the calibration
 sizes, so the band holds every measured size. Every figure from here is an estimate and is labelled so.
+
+Weight placement: the estimate follows the builds' rule (weight_placement.choose_placement, on the profile's
+SRAM with the table and runtime-RAM sizes estimated from the image): weights placed in SRAM pay no flash wait
+states, weights left in flash pay flash_ws_per_weight_byte per image weight byte, as in mcu_profiles.cycles_for.
+The coefficients were fitted on cycles that charged the wait states of every image weight byte (all builds read
+their weights from flash then), so while FIT_INCLUDES_FLASH_WS is True the estimate first takes that term out;
+a re-fit on wait-state-free kernel cycles (cycles_for with flash_weight_bytes=0) sets it False.
 """
 
 from __future__ import annotations
 
 from .errors import FirmwareSimError
+from .mcu_profiles import get_profile
+from .weight_placement import Placement, choose_placement, estimate_runtime_ram_bytes, estimate_table_bytes
 
 SOURCE = "estimate"
 # profile -> bound -> [a per MAC, b per state element, c per (layer x d_model), d]; see the module docstring.
@@ -42,6 +51,15 @@ COEFFICIENTS: dict[str, dict[str, list[float]]] = {
         "high": [12.0271, 247.772, 2398.1, 18263.4],
     },
 }
+FIT_INCLUDES_FLASH_WS = True     # see the module docstring
+# The flash wait states per weight byte (mcu_profiles, {nominal, low, high}) in force when COEFFICIENTS were
+# fitted, which the fitted cycles therefore contain for every image weight byte.
+FIT_FLASH_WS_PER_WEIGHT_BYTE: dict[str, dict[str, float]] = {
+    "cortex-m4f-168": {"nominal": 5 / 16, "low": 0.0, "high": 5 / 4},
+    "cortex-m7-480": {"nominal": 0.0, "low": 0.0, "high": 0.1},
+    "esp32-s3-240": {"nominal": 0.0, "low": 0.0, "high": 0.5},
+    "cortex-m0plus-64": {"nominal": 2.0, "low": 1.0, "high": 2.0},
+}
 MAX_RELATIVE_RESIDUAL: dict[str, dict[str, float]] = {
     "cortex-m4f-168": {"nominal": 0.0435, "low": 0.0471, "high": 0.0361},
     "cortex-m7-480": {"nominal": 0.0515, "low": 0.0476, "high": 0.0540},
@@ -65,18 +83,40 @@ def features(config: dict) -> dict[str, int]:
             int(config["d_model"])}
 
 
-def estimate_kernel_cycles(profile_name: str, config: dict) -> dict[str, float]:
-    """Kernel cycles per tick {"nominal", "low", "high"} of an image with header `config` on `profile_name`;
-    low/high are the fitted bounds widened by their largest calibration residual."""
+def estimate_placement(profile_name: str, config: dict, image_weight_bytes: int, ram_state_bytes: int,
+                       weights: str = "auto") -> Placement:
+    """The weight placement a build of this image would get on `profile_name` (weight_placement's rule on the
+    estimated table and runtime-RAM sizes; Placement.estimate True)."""
+    memory = get_profile(profile_name).memory
+    tables = estimate_table_bytes(config, image_weight_bytes)
+    runtime = estimate_runtime_ram_bytes(ram_state_bytes, int(config["n_channels"]),
+                                         int(config["n_channels"]) * int(config["d_model"]))
+    return choose_placement(memory, tables, runtime, requested=weights, estimate=True)
+
+
+def estimate_kernel_cycles(profile_name: str, config: dict, image_weight_bytes: int, ram_state_bytes: int,
+                           weights: str = "auto") -> dict[str, float]:
+    """Kernel cycles per tick {"nominal", "low", "high"} of an image with header `config` (its integer weights
+    `image_weight_bytes` and state `ram_state_bytes`, bytes) on `profile_name`, with the weights where
+    estimate_placement puts them (or `weights` "sram" / "flash"); low/high are the fitted bounds widened by their
+    largest calibration residual."""
     if profile_name not in COEFFICIENTS:
         raise FirmwareSimError(f"no calibrated cycle estimate for profile {profile_name!r}; known: "
                                f"{sorted(COEFFICIENTS)} (run benchmarks/cycle_estimate_calibration.py)")
+    profile = get_profile(profile_name)
+    placement = estimate_placement(profile_name, config, image_weight_bytes, ram_state_bytes, weights)
+    in_flash = image_weight_bytes if placement.weights_in == "flash" else 0
     x = [*features(config).values(), 1.0]
     out = {}
     for b in ("nominal", "low", "high"):
         c = sum(w * v for w, v in zip(COEFFICIENTS[profile_name][b], x))
         r = MAX_RELATIVE_RESIDUAL[profile_name][b]
-        out[b] = c * (1.0 - r) if b == "low" else c * (1.0 + r) if b == "high" else c
+        c = c * (1.0 - r) if b == "low" else c * (1.0 + r) if b == "high" else c
+        # wait states are scaled like the instruction-mix cycles (mcu_profiles.cycles_for)
+        scale = profile.core_scale.at(b) * profile.isa_factor.at(b)
+        if FIT_INCLUDES_FLASH_WS:
+            c -= image_weight_bytes * FIT_FLASH_WS_PER_WEIGHT_BYTE[profile_name][b] * scale
+        out[b] = c + in_flash * profile.flash_ws_per_weight_byte.at(b) * scale
     if not all(v > 0 for v in out.values()):
         raise FirmwareSimError(f"cycle estimate for {profile_name} is not positive for config {config}")
     return out

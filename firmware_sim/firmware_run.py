@@ -102,12 +102,21 @@ def tick_steps(kernel, image) -> list[dict] | None:
 
 
 def emulator_summary(kernel, res: LoopResult, profile: MCUProfile) -> dict:
-    """timing.json's ``emulator`` block: instruction counts per tick, bit-exactness, FP use, stack and text bytes."""
+    """timing.json's ``emulator`` block: instruction counts per tick, bit-exactness, FP use, stack and text bytes,
+    and ``memory``: the part the build was linked for and what it occupies (bytes; ram_used_bytes = .data + .bss
+    + the weight tables when they are in SRAM + the measured stack)."""
     ran = res.instructions[res.instructions >= 0]
+    stack = kernel.emu.stack_bytes_used()
+    b = kernel.build
+    mem = b.memory
+    memory = None if mem is None else {
+        "part": mem.part, "sram_bytes": mem.sram_bytes, "flash_bytes": mem.flash_bytes, "weights_in": b.weights_in,
+        "weight_table_bytes": b.weight_table_bytes, "ram_used_bytes": b.placement.ram_used_bytes + stack,
+        "flash_image_bytes": b.flash_image_bytes, "source": mem.source}
     return {"name": kernel.name, "instructions_per_tick_max": int(kernel.max_instructions),
             "bit_exact_vs_reference": kernel.bit_exact if kernel.bit_exact is not None else False,
             "ticks_compared": kernel.ticks_run if kernel.reference is not None else 0,
             "mismatched_ticks": kernel.mismatched_ticks, "cpu": profile.build_cpu,
-            "fp_instructions": int(kernel.fp_instructions), "stack_bytes": kernel.emu.stack_bytes_used(),
-            "text_bytes": kernel.build.text_bytes,
+            "fp_instructions": int(kernel.fp_instructions), "stack_bytes": stack,
+            "text_bytes": kernel.build.text_bytes, "memory": memory,
             "instructions_per_tick_mean": float(ran.mean()) if ran.size else 0.0}

@@ -6,6 +6,10 @@ Cycle model (what `cycles_for` computes for one tick of emulated instructions)::
              + flash_weight_bytes * flash_ws_per_weight_byte
     then  * core_scale  (1 for in-order cores with a published table; < 1 for the dual-issue M7)
 
+where flash_weight_bytes counts only the weight bytes that live in flash in that build: a build whose weight
+tables were copied to zero-wait-state SRAM at reset (firmware_sim.weight_placement) passes 0; the copy itself is
+a one-off at reset, reported as boot cycles and not charged per tick.
+
 with the class counts measured by the emulator (thumb_decode classes). The documented CPI of a run
 is cycles / instructions. Every constant carries a low/high value; `cycles_for(..., bound="low"|"high")`
 gives the uncertainty band, which budget tables print beside the nominal figure.
@@ -21,8 +25,20 @@ Sources (cited per constant below):
            single-cycle multiplier option, which the STM32G0 implements); interrupt entry 15 cycles.
   [RM0090] ST RM0090 (STM32F405/407), section 3.5.1: 5 flash wait states at 168 MHz / 2.7-3.6 V;
            ART accelerator with 64 x 128-bit instruction cache lines and 8 x 128-bit data lines.
+           Section 2.3 (memory map) and 2.3.1: 1 MB flash at 0x08000000; SRAM1 112 KB + SRAM2 16 KB contiguous at
+           0x20000000, read and written at CPU speed with 0 wait states; 64 KB CCM data RAM at 0x10000000 (CPU
+           data bus only).
   [RM0444] ST RM0444 (STM32G0x1), section 3.3.4: 2 flash wait states at 64 MHz; prefetch and a
-           small instruction cache, no data cache.
+           small instruction cache, no data cache. STM32G0B1xE (the [MLPT] part): 512 KB flash at
+           0x08000000, 144 KB SRAM at 0x20000000 (128 KB of it with parity), 0 wait states (datasheet DS13560).
+  [RM0433] ST RM0433 (STM32H742/743/753/750), section 2.3 memory map: 128 KB DTCM RAM at 0x20000000 (0 wait
+           states at the core clock), 512 KB AXI SRAM at 0x24000000, 2 MB flash at 0x08000000 (STM32H743xI).
+  [S3DS]   Espressif ESP32-S3 datasheet, section "Memory": 512 KB internal SRAM (part of it taken by the cache
+           and ESP-IDF at run time), external SPI flash through a 16-64 KB cache.
+  [QEMU]   qemu-system-arm 7.2 `-M netduinoplus2` (the board image's emulator), `info mtree`: STM32F405.flash at
+           0x08000000 (1 MB) and STM32F405.sram at 0x20000000 (192 KB), no CCM region (upstream QEMU added an
+           STM32F405.ccm region at 0x10000000 later). The board image therefore keeps everything in the first 128 KB
+           at 0x20000000, which both QEMU and the real part have.
   [MLPT]   MLPerf Tiny v1.0 inference results, anomaly detection (FC autoencoder, ~264k MACs):
            STM32L4R5 (M4 @120 MHz) 5.26 ms = 2.39 cycles/MAC, STM32H7A3 (M7 @280 MHz) 1.23 ms =
            1.30 cycles/MAC, STM32G0B1 (M0+ @64 MHz) 40.9 ms = 9.9 cycles/MAC (CMSIS-NN kernels).
@@ -63,12 +79,37 @@ class Cost:
 
 
 @dataclass(frozen=True)
+class MemoryMap:
+    """The part a profile models, as the build links it and the emulator maps it (addresses and sizes in bytes).
+
+    sram_*: the zero-wait-state RAM holding .data, .bss, the stack and, when they fit (weight_placement), the
+    weight tables; other_ram: further RAM of the part, as (name, base, bytes), that the emulator maps but the
+    build leaves unused."""
+
+    part: str
+    flash_base: int
+    flash_bytes: int
+    sram_base: int
+    sram_bytes: int
+    source: str
+    other_ram: tuple[tuple[str, int, int], ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("flash_bytes", "sram_bytes"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v <= 0 or v % 1024:
+                raise FirmwareSimError(f"MemoryMap({self.part}).{name}={v!r} must be a positive multiple of 1024")
+
+
+@dataclass(frozen=True)
 class MCUProfile:
     """A target MCU. `build_cpu` is the cross_build/emulator CPU whose instruction stream it times.
 
     emulated: True if `build_cpu`'s own ISA is emulated (instruction_source "emulator"); False for a
     core we cannot emulate here (ESP32-S3's Xtensa LX7), whose instruction count is modelled from
-    the ARMv7E-M count times `isa_factor`.
+    the ARMv7E-M count times `isa_factor`. flash_ws_per_weight_byte: extra cycles per weight byte read from
+    flash in one tick, charged only for the weight bytes a build leaves in flash. memory: the part's flash
+    and SRAM (what the weight placement fits against and the emulator maps).
     """
 
     name: str
@@ -86,6 +127,7 @@ class MCUProfile:
     frame_cycles_per_byte: Cost
     cycles_per_mac_reference: float
     reference: str
+    memory: MemoryMap
     notes: str = ""
     extra: dict = field(default_factory=dict)
 
@@ -100,7 +142,8 @@ class MCUProfile:
 
     def cycles_for(self, classes: dict[str, int], taken_branches: int, flash_weight_bytes: int,
                    bound: str = "nominal") -> float:
-        """Cycles of one emulated call from its class mix (see module docstring)."""
+        """Cycles of one emulated call from its class mix; flash_weight_bytes: weight bytes the call reads from
+        flash (0 when the build placed the weights in SRAM; see the module docstring)."""
         c = 0.0
         for name, cost in self.costs.items():
             c += classes.get(name, 0) * cost.at(bound)
@@ -155,8 +198,8 @@ _add(MCUProfile(
     name="cortex-m4f-168", core="Arm Cortex-M4F (STM32F407-class)", clock_hz=168_000_000,
     build_cpu="cortex-m4", emulated=True, costs=_arm_v7m_costs("[M4TRM]"),
     taken_branch_refill=Cost(2, 1, 3, "[M4TRM] P = 1..3; hot loops sit in the ART instruction cache [RM0090]"),
-    flash_ws_per_weight_byte=Cost(5 / 16, 0, 5 / 4, "[RM0090] 5 WS per 128-bit ART data-line miss, "
-                                  "weights read once per tick (16 int8 per line); high: 4-byte words miss"),
+    flash_ws_per_weight_byte=Cost(5 / 16, 0, 5 / 4, "[RM0090] weights in flash: 5 WS per 128-bit ART data-line "
+                                  "miss, weights read once per tick (16 int8 per line); high: 4-byte words miss"),
     core_scale=Cost(1, 1, 1, "in-order 3-stage pipeline: the table is the timing"),
     isa_factor=Cost(1, 1, 1, "emulated ISA (ARMv7E-M)"),
     irq_entry_exit_cycles=Cost(22, 18, 40, "[M4TRM] 12 entry + 10 exit; high: lazy FP stacking off, flash WS"),
@@ -164,12 +207,18 @@ _add(MCUProfile(
     frame_cycles_per_byte=Cost(12, 6, 25, "table CRC-32 (~7 cycles/byte) + COBS (~5 cycles/byte), model"),
     cycles_per_mac_reference=2.39, reference="[M4TRM] cycle table x [EMU] instruction mix; [RM0090] flash WS; "
     "cross-check [MLPT] STM32L4R5 2.39 cycles/MAC",
+    memory=MemoryMap(part="STM32F405xG", flash_base=0x08000000, flash_bytes=1024 * 1024, sram_base=0x20000000,
+                     sram_bytes=128 * 1024, source="[RM0090] 2.3: SRAM1 + SRAM2 at 0x20000000; the 64 KB CCM is left "
+                     "unused because QEMU 7.2's netduinoplus2 does not map it [QEMU]",
+                     other_ram=(("CCM data RAM", 0x10000000, 64 * 1024),)),
 ))
 _add(MCUProfile(
     name="cortex-m7-480", core="Arm Cortex-M7 (STM32H7-class)", clock_hz=480_000_000,
     build_cpu="cortex-m7", emulated=True, costs=_arm_v7m_costs("[M4TRM] (M7 issues the same ISA)"),
     taken_branch_refill=Cost(2, 1, 5, "M7 has a branch predictor (hit ~0) but a 6-stage pipeline (miss ~5)"),
-    flash_ws_per_weight_byte=Cost(0, 0, 0.1, "weights copied to DTCM at boot (0 WS); high: AXI-SRAM via L1 D$"),
+    flash_ws_per_weight_byte=Cost(0.25, 0.1, 1.0, "model, not measured: weights in flash read through the 16 KB "
+                                  "L1 D-cache, one 32-byte line refill per 32 weight bytes and tick (a tick's "
+                                  "weights do not stay cached); the flash wait states of [RM0433] spread over a line"),
     core_scale=Cost(0.54, 0.40, 0.80, "dual issue: M7/M4 cycles per MAC ratio 1.30/2.39 from [MLPT] "
                     "(same CMSIS-NN kernels), range for code that dual-issues less or more"),
     isa_factor=Cost(1, 1, 1, "emulated ISA (ARMv7E-M, -mcpu=cortex-m7 scheduling)"),
@@ -177,12 +226,16 @@ _add(MCUProfile(
     adc_read_cycles=Cost(60, 30, 200, "ADC data register over AHB/APB bridge from a 480 MHz core (model)"),
     frame_cycles_per_byte=Cost(7, 4, 20, "table CRC-32 + COBS, dual issue (model)"),
     cycles_per_mac_reference=1.30, reference="[M4TRM] table x [EMU] M7-built instruction mix x [MLPT] M7/M4 ratio",
+    memory=MemoryMap(part="STM32H743xI", flash_base=0x08000000, flash_bytes=2048 * 1024, sram_base=0x20000000,
+                     sram_bytes=128 * 1024, source="[RM0433] 2.3: DTCM RAM at 0x20000000 (0 WS)",
+                     other_ram=(("AXI SRAM", 0x24000000, 512 * 1024),)),
 ))
 _add(MCUProfile(
     name="esp32-s3-240", core="Xtensa LX7 (ESP32-S3), one core", clock_hz=240_000_000,
     build_cpu="cortex-m4", emulated=False, costs=_arm_v7m_costs("[M4TRM] applied to the ARMv7E-M count"),
     taken_branch_refill=Cost(2, 1, 3, "LX7 5-stage pipeline, taken branch ~2-3 (Xtensa ISA summary)"),
-    flash_ws_per_weight_byte=Cost(0, 0, 0.5, "weights in internal SRAM (512 KB); high: in flash via 64 KB cache"),
+    flash_ws_per_weight_byte=Cost(0.5, 0.1, 2.0, "model, not measured: weights in external flash read through "
+                                  "the flash cache [S3DS]; the tick's weights miss it once per tick"),
     core_scale=Cost(1.0, 0.9, 1.5, "single-issue in-order like the M4; high: cache misses and load-use stalls"),
     isa_factor=Cost(1.2, 0.9, 2.0, "Xtensa instructions per Thumb-2 instruction for this integer C "
                     "(no conditional execution, no SMLAL: 64-bit products need MULL+MULSH); not measured here"),
@@ -191,14 +244,17 @@ _add(MCUProfile(
     frame_cycles_per_byte=Cost(12, 6, 30, "table CRC-32 + COBS (model)"),
     cycles_per_mac_reference=18.3, reference="model: [EMU] ARMv7E-M count x ISA factor x [M4TRM]-like costs; "
     "bracket [ESPNN] 2.66 (SIMD) .. 18.3 (ANSI C, PSRAM) cycles/MAC",
+    memory=MemoryMap(part="ESP32-S3", flash_base=0x42000000, flash_bytes=8 * 1024 * 1024, sram_base=0x3FC88000,
+                     sram_bytes=512 * 1024, source="[S3DS] 512 KB internal SRAM (not all free under ESP-IDF); "
+                     "8 MB flash of an ESP32-S3-WROOM-1-N8 module; not emulated, used only for the placement rule"),
     notes="not emulated: Xtensa LX7 has no emulator in this toolchain; instruction_source = model",
 ))
 _add(MCUProfile(
     name="cortex-m0plus-64", core="Arm Cortex-M0+ (STM32G0-class)", clock_hz=64_000_000,
     build_cpu="cortex-m0plus", emulated=True, costs=_arm_v6m_costs("[M0pTRM]"),
     taken_branch_refill=Cost(1, 1, 3, "[M0pTRM] taken branch 2 = 1 + 1; [RM0444] 2 WS when the I-cache misses"),
-    flash_ws_per_weight_byte=Cost(2, 1, 2, "[RM0444] 2 WS per flash data read, no data cache; "
-                                  "low: weights copied to SRAM"),
+    flash_ws_per_weight_byte=Cost(2, 0.5, 2, "[RM0444] weights in flash: 2 WS per flash data read, no data "
+                                  "cache; low: one read per 4 weight bytes (word loads)"),
     core_scale=Cost(1, 1, 1, "in-order 2-stage pipeline: the table is the timing"),
     isa_factor=Cost(1, 1, 1, "emulated ISA (ARMv6-M)"),
     irq_entry_exit_cycles=Cost(30, 26, 45, "[M0pTRM] 15 entry + ~13 exit"),
@@ -206,9 +262,20 @@ _add(MCUProfile(
     frame_cycles_per_byte=Cost(20, 10, 40, "table CRC-32 + COBS on ARMv6-M (model)"),
     cycles_per_mac_reference=9.9, reference="[M0pTRM] cycle table x [EMU] ARMv6-M instruction mix; [RM0444]; "
     "cross-check [MLPT] STM32G0B1 9.9 cycles/MAC",
+    memory=MemoryMap(part="STM32G0B1xE", flash_base=0x08000000, flash_bytes=512 * 1024, sram_base=0x20000000,
+                     sram_bytes=144 * 1024, source="[RM0444] / DS13560: 144 KB SRAM at 0x20000000, 512 KB flash"),
 ))
 
 DEFAULT_PROFILE = "cortex-m4f-168"
+
+
+def memory_for_cpu(cpu: str) -> MemoryMap:
+    """The memory map of the emulated profile whose build CPU is `cpu` (the part the harness image is linked for)."""
+    for p in PROFILES.values():
+        if p.emulated and p.build_cpu == cpu:
+            return p.memory
+    raise FirmwareSimError(f"no emulated MCU profile builds for cpu={cpu!r}; known: "
+                           f"{sorted({p.build_cpu for p in PROFILES.values() if p.emulated})}")
 
 
 def get_profile(name: str) -> MCUProfile:

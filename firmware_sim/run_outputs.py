@@ -21,7 +21,7 @@ import numpy as np
 from tacbase.atomic_output import atomic_write_bytes, atomic_write_json, atomic_write_text, atomic_write_with
 
 from .firmware_run import FirmwareRun
-from .timing_report import timing_dict
+from .timing_report import timing_dict, weight_placement_fields
 
 OUTPUT_FILES = ("timing.json", "timeline.png", "states.npz", "states.tacwire")
 STEP_FILES = ("steps.png", "steps.md")        # beside OUTPUT_FILES when the emulator ran
@@ -41,7 +41,8 @@ def write_run_outputs(out_dir: Path, run: FirmwareRun, *, image, force_N: np.nda
     out_dir = Path(out_dir)
     res, kernel = run.result, run.kernel
     timing = timing_dict(res, kernel.ram_state_bytes, kernel.flash_weight_bytes, run.emulator,
-                         {**extra, "wall_s": run.wall_s, "kernel": kernel.name})
+                         {**extra, **weight_placement_fields(kernel, res.profile), "wall_s": run.wall_s,
+                          "kernel": kernel.name})
     if run.steps is not None:
         from .step_breakdown import plot_steps, steps_markdown
 

@@ -26,10 +26,11 @@ from .arm_emulator import CortexMEmulator
 from .c_codegen import GeneratedSources, generate
 from .cross_build import build_host_library, build_target
 from .cycle_estimate import SOURCE as SOURCE_ESTIMATE
-from .cycle_estimate import estimate_kernel_cycles
+from .cycle_estimate import estimate_kernel_cycles, estimate_placement
 from .errors import FirmwareSimError
 from .firmware_loop import KernelTick
 from .mcu_profiles import MCUProfile
+from .weight_placement import choose_placement
 
 
 def wire_requant(image: FirmwareImage) -> tuple[int, int, int]:
@@ -78,12 +79,18 @@ class ReferenceTickKernel:
         self.n_out = self.kernel.n_out
         self.requant = wire_requant(image)
         self.frac_bits = self.requant[0]
-        self.flash_weight_bytes = flash_weight_bytes(image)
         self.ram_state_bytes = ram_state_bytes(image)
         self.macs = step_cost(EncoderConfig.from_dict(image_meta(image)["encoder_config"])).macs
         self.profile = profile
         self.cycle_source = SOURCE_ESTIMATE
-        self.cycle_estimate = None if profile is None else estimate_kernel_cycles(profile.name, image.config)
+        wb = flash_weight_bytes(image)
+        self.cycle_estimate = None if profile is None else estimate_kernel_cycles(profile.name, image.config, wb,
+                                                                                  self.ram_state_bytes)
+        # where a build would put the weights (estimated sizes): the bytes the tick reads from flash
+        self.placement = None if profile is None else estimate_placement(profile.name, image.config, wb,
+                                                                         self.ram_state_bytes)
+        self.flash_weight_bytes = 0 if self.placement is not None and self.placement.weights_in == "sram" else wb
+        self.boot_cycles = None
 
     def reset(self) -> None:
         self.kernel.reset()
@@ -147,24 +154,30 @@ class EmulatedTickKernel:
 
     def __init__(self, image: FirmwareImage, profile: MCUProfile, work_dir: Path | None = None,
                  check_reference: bool = True, step_marks: bool = False, bound: str = "nominal",
-                 reference_kernel: bool = False):
+                 reference_kernel: bool = False, weights: str = "auto"):
         """step_marks: build with the tick-step markers and record per-step instructions: the sum over the ticks
         (`step_instructions_sum`) and the split of the tick with the most instructions (`worst_tick_steps`, with
         its modelled cycles at `bound`, `worst_tick_cycles`). reference_kernel: run the plain C reference kernel
-        (cross_build.REFERENCE_KERNEL_FLAGS) instead of the optimized one."""
+        (cross_build.REFERENCE_KERNEL_FLAGS) instead of the optimized one. weights: the weight placement
+        ("auto": weight_placement's rule on the profile's SRAM, "sram", "flash"); only the weight bytes left in
+        flash are charged flash wait states per tick, and the reset's copy is reported as `boot_cycles`."""
         self._tmp = None
         if work_dir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="fwsim_arm_")
             work_dir = Path(self._tmp.name)
         gen = generate(image, Path(work_dir) / "src", step_marks=step_marks)
+        # a core we do not emulate runs the build of its ISA's emulated part; the placement is its own
         self.build = build_target(gen.sources, gen.out_dir, Path(work_dir) / "build", profile.build_cpu,
-                                  reference_kernel=reference_kernel)
+                                  reference_kernel=reference_kernel,
+                                  memory=profile.memory if profile.emulated else None, weights=weights)
+        self.placement = self.build.placement if profile.emulated else choose_placement(
+            profile.memory, self.build.weight_table_bytes, self.build.placement.runtime_ram_bytes, weights)
         marks = None
         if step_marks:
             from .step_breakdown import read_step_marks
 
             marks = read_step_marks(self.build.elf)
-        self.emu = CortexMEmulator(self.build.binary, profile.build_cpu, step_marks=marks)
+        self.emu = CortexMEmulator(self.build.binary, profile.build_cpu, step_marks=marks, memory=self.build.memory)
         self.profile, self.bound = profile, bound
         self.step_marks = step_marks
         self.step_instructions_sum = None
@@ -174,8 +187,12 @@ class EmulatedTickKernel:
         self.n_out = gen.n_out
         self.requant = wire_requant(image)
         self.frac_bits = self.requant[0]
-        self.flash_weight_bytes = gen.flash_weight_bytes
+        self.flash_weight_bytes = gen.flash_weight_bytes if self.placement.weights_in == "flash" else 0
         self.ram_state_bytes = gen.ram_state_bytes
+        # the reset's copy reads every table byte from flash once
+        rc = self.emu.reset_counts
+        self.boot_cycles = profile.cycles_for(rc.classes, rc.taken_branches, self.placement.sram_weight_bytes, bound)
+        self.boot_instructions = rc.instructions
         self.reference = Stream(ReferenceStep(image)) if check_reference else None
         self.mismatched_ticks = 0
         self.ticks_run = 0

@@ -14,7 +14,9 @@ def timing_dict(res: LoopResult, ram_state_bytes: int, flash_weight_bytes: int,
     link_bytes_per_s, instruction_source, emulator{name, instructions_per_tick_max, bit_exact_vs_reference}|null.
     cycles_per_tick covers the samples that ran (ISR + ADC + kernel + frame), in cycles of the profile clock;
     us_per_tick the same in microseconds; budget_utilization_max is the worst tick over the 10 ms period (1.0 = the
-    whole period); link_bytes_per_s is wire bytes over device time; the RAM/flash sizes are bytes.
+    whole period); link_bytes_per_s is wire bytes over device time; the RAM/flash sizes are bytes, and
+    flash_weight_bytes counts the image's weight bytes the tick reads from flash (those charged flash wait
+    states): 0 when the build placed the weights in SRAM (see weight_placement_fields for where they are).
     An emulated run adds (run_outputs) `steps`: [{"name", "instructions", "cycles", "macs", ...}] per numbered tick
     step of the worst tick (step_breakdown.steps_list); every run adds `kernel`, the kernel form that ran."""
     p = res.profile
@@ -57,3 +59,21 @@ def timing_dict(res: LoopResult, ram_state_bytes: int, flash_weight_bytes: int,
     out.update(extra or {})
     return out
 
+
+
+def weight_placement_fields(kernel, profile) -> dict:
+    """timing.json's placement keys for a kernel with a `placement` (weight_placement.Placement): weights_in
+    ("sram" | "flash"), sram_weight_bytes (tables copied to SRAM at reset), weight_placement (the rule's inputs,
+    limit and reason; estimate True when sized without a build) and boot_copy (the reset routine of an emulated
+    build: instructions and modelled cycles / us, a one-off not charged per tick; null without the emulator)."""
+    p = getattr(kernel, "placement", None)
+    if p is None:
+        return {}
+    boot = getattr(kernel, "boot_cycles", None)
+    return {"weights_in": p.weights_in, "sram_weight_bytes": p.sram_weight_bytes,
+            "weight_placement": p.as_dict(),
+            "boot_copy": None if boot is None else {
+                "bytes": p.sram_weight_bytes, "instructions": int(kernel.boot_instructions),
+                "cycles": float(boot), "us": float(boot / profile.clock_hz * 1e6),
+                "note": "fw_reset (weight tables to SRAM, .data, .bss) on the emulator, cycles from the profile's "
+                        "table with the flash wait states of reading each table byte once"}}

@@ -1,10 +1,9 @@
-/* Memory map of the emulated MCU (STM32F4-like): flash at 0x08000000, SRAM at 0x20000000.
+/* Memory map of the emulated MCU: fw_memory.ld, written per build by firmware_sim.cross_build, holds the
+   profile's part (MEMORY: FLASH at its flash base, RAM = the SRAM holding .data, .bss and the stack) and
+   REGION_ALIAS("WEIGHTS", RAM or FLASH): where the weight tables (.tm_weights.*, c_codegen) live. In RAM they
+   are loaded from flash and copied by fw_reset; in flash their load and run addresses coincide.
    The entry table (.fw_entry) sits first in flash so the harness finds it without parsing ELF. */
-MEMORY
-{
-  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 1024K
-  RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 192K
-}
+INCLUDE fw_memory.ld
 ENTRY(fw_reset)
 SECTIONS
 {
@@ -12,9 +11,16 @@ SECTIONS
     KEEP(*(.fw_entry))
     *(.text*)
     *(.rodata*)
-    *(.tm_weights.*)
-    . = ALIGN(4);
+    . = ALIGN(8);
   } > FLASH
+  .tm_weights : ALIGN(8) {
+    _sweights = .;
+    *(.tm_weights.*)
+    . = ALIGN(8);
+    _eweights = .;
+  } > WEIGHTS AT > FLASH
+  _siweights = LOADADDR(.tm_weights);
+  _weights_copy_bytes = ADDR(.tm_weights) != LOADADDR(.tm_weights) ? SIZEOF(.tm_weights) : 0;
   _sidata = LOADADDR(.data);
   .data : {
     . = ALIGN(4);

@@ -1,12 +1,13 @@
 /* Bare-metal runtime of the emulated firmware image: the entry table the harness reads, the
- * reset routine a real startup file would run (copy .data, zero .bss), and the two memory
- * helpers gcc may emit calls to under -ffreestanding. No libc, no libm, no heap. */
+ * reset routine a real startup file would run (copy the weight tables to SRAM when the build placed
+ * them there, copy .data, zero .bss), and the two memory helpers gcc may emit calls to under
+ * -ffreestanding. No libc, no libm, no heap. */
 #include <stddef.h>
 #include <stdint.h>
 
 #include "fw_kernel.h"
 
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss;
+extern uint32_t _siweights, _sweights, _weights_copy_bytes, _sidata, _sdata, _edata, _sbss, _ebss;
 
 void *memcpy(void *dst, const void *src, size_t n) {
     uint8_t *d = (uint8_t *)dst;
@@ -22,6 +23,11 @@ void *memset(void *dst, int c, size_t n) {
 }
 
 void fw_reset(void) {
+    /* The linker script sets _weights_copy_bytes to the tables' size when they run from SRAM and to 0 when they
+     * stay in flash; a symbol's address, so the compiler cannot fold the test away. */
+    const uint32_t *w = &_siweights;
+    uint32_t *wd = &_sweights;
+    for (uint32_t n = (uint32_t)(uintptr_t)&_weights_copy_bytes / 4u; n; n--) *wd++ = *w++;
     uint32_t *src = &_sidata;
     for (uint32_t *dst = &_sdata; dst < &_edata;) *dst++ = *src++;
     for (uint32_t *dst = &_sbss; dst < &_ebss;) *dst++ = 0u;

@@ -9,12 +9,17 @@ import pytest
 from firmware_sim.budget import rows_for_image, table_markdown
 from firmware_sim.cycle_estimate import COEFFICIENTS, estimate_kernel_cycles
 from firmware_sim.mcu_profiles import PROFILES
+from integer_step.image_layout import flash_weight_bytes, ram_state_bytes
+
+
+def _est(name, image, **kw):
+    return estimate_kernel_cycles(name, image.config, flash_weight_bytes(image), ram_state_bytes(image), **kw)
 
 
 def test_every_profile_has_an_estimate_with_an_ordered_band(default_image):
     assert set(COEFFICIENTS) == set(PROFILES)
     for name in PROFILES:
-        est = estimate_kernel_cycles(name, default_image.config)
+        est = _est(name, default_image)
         assert 0 < est["low"] < est["nominal"] < est["high"]
 
 
@@ -41,6 +46,26 @@ def test_estimate_is_within_25_percent_of_the_emulator(tiny_image):
                 for r in rows_for_image(tiny_image, {c: measure_kernel(tiny_image, c, xq, check_reference=False)
                                                      for c in cpus})}
     for name in PROFILES:
-        est = estimate_kernel_cycles(name, tiny_image.config)["nominal"]
+        est = _est(name, tiny_image)["nominal"]
         assert abs(est / measured[name] - 1) < 0.25, (name, est, measured[name])
         assert np.isfinite(est)
+
+
+def test_estimate_follows_the_weight_placement(default_image):
+    """The default image fits every part's SRAM: no flash wait states in the estimate; forced to flash it pays
+    exactly the profile's wait states per image weight byte (scaled like the instruction mix)."""
+    from firmware_sim.cycle_estimate import estimate_placement
+    from firmware_sim.mcu_profiles import get_profile
+
+    wb = flash_weight_bytes(default_image)
+    for name in PROFILES:
+        pl = estimate_placement(name, default_image.config, wb, ram_state_bytes(default_image))
+        assert pl.weights_in == "sram" and pl.estimate and pl.fits_sram
+        auto, flash = _est(name, default_image), _est(name, default_image, weights="flash")
+        p = get_profile(name)
+        for b in ("nominal", "low", "high"):
+            ws = wb * p.flash_ws_per_weight_byte.at(b) * p.core_scale.at(b) * p.isa_factor.at(b)
+            assert flash[b] - auto[b] == pytest.approx(ws)
+    m4 = _est("cortex-m4f-168", default_image, weights="flash")["nominal"] - _est("cortex-m4f-168", default_image)[
+        "nominal"]
+    assert m4 == pytest.approx(wb * 5 / 16)

@@ -55,6 +55,9 @@ def test_project_tree_builds_with_make_alone(tiny_project, tmp_path):
     assert "PA9" in readme and "st-flash" in readme and "dfu-util" in readme and "openocd" in readme
     info = json.loads((out / "project.json").read_text())
     assert info["sizes_bytes"]["text"] > 0 and info["qemu_machine"] == "netduinoplus2"
+    # the weight tables fit the F405's SRAM: the generator's default and the measured build agree
+    assert info["weights_in"] == "sram" and info["sizes_bytes"]["weights_in"] == "sram"
+    assert info["sizes_bytes"]["weight_table_bytes"] > 0 and "WEIGHTS ?= sram" in (out / "board.mk").read_text()
     assert (out / "build" / "firmware.elf").stat().st_size > 0 and (out / "build" / "firmware.bin").stat().st_size > 0
     # `make -C DIR` on a fresh copy of the tree, in the ADC input and hold policy variant a real fingertip uses
     copy = tmp_path / "fw"
@@ -63,6 +66,13 @@ def test_project_tree_builds_with_make_alone(tiny_project, tmp_path):
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert (copy / "build" / "firmware.elf").is_file() and (copy / "build" / "firmware.bin").is_file()
+    assert (copy / "build" / "weights.sram").is_file()
+    # WEIGHTS=flash relinks with the tables in flash
+    proc = subprocess.run(["make", "-s", "-C", str(copy), "WEIGHTS=flash"], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert (copy / "build" / "weights.flash").is_file() and not (copy / "build" / "weights.sram").exists()
+    assert "FLASH" in (copy / "build" / "weights_placement.ld").read_text()
 
 
 def test_project_refuses_an_unknown_board_and_a_truncated_image(tiny_path, tmp_path, capsys):

@@ -1,11 +1,12 @@
 /* Reset and the vector table (RM0090 table 61: 16 core exceptions + 82 STM32F405 interrupts). The reset handler
- * does what a vendor startup file does: copy .data from flash, zero .bss, enable the FPU, call main(). */
+ * does what a vendor startup file does: copy the weight tables to SRAM (when the build placed them there) and
+ * .data from flash, zero .bss, enable the FPU, call main(). */
 #include <stddef.h>
 #include <stdint.h>
 
 #include "stm32f405_regs.h"
 
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
+extern uint32_t _siweights, _sweights, _weights_copy_bytes, _sidata, _sdata, _edata, _sbss, _ebss, _estack;
 int main(void);
 #define STACK_PAINT 0xA5A5A5A5u
 void SysTick_Handler(void);
@@ -25,10 +26,19 @@ void *memset(void *dst, int c, size_t n) {
     return dst;
 }
 
-void Reset_Handler(void) {
+/* The linker script sets _weights_copy_bytes to the tables' size when they run from SRAM and to 0 when they stay
+ * in flash; a symbol's address, so the compiler cannot fold the test away. */
+static void init_memory(void) {
+    const uint32_t *w = &_siweights;
+    uint32_t *wd = &_sweights;
+    for (uint32_t n = (uint32_t)(uintptr_t)&_weights_copy_bytes / 4u; n; n--) *wd++ = *w++;
     uint32_t *src = &_sidata;
     for (uint32_t *dst = &_sdata; dst < &_edata;) *dst++ = *src++;
     for (uint32_t *dst = &_sbss; dst < &_ebss;) *dst++ = 0u;
+}
+
+void Reset_Handler(void) {
+    init_memory();
     /* paint the free RAM below the stack so that stack_used_bytes() can find the high-water mark */
     uint32_t *sp;
     __asm volatile("mov %0, sp" : "=r"(sp));
@@ -76,11 +86,7 @@ __attribute__((section(".isr_vector"), used)) const vector_t vector_table[16 + N
  * return, unlike Reset_Handler). */
 #include "fw_kernel.h"
 
-static void harness_reset(void) {
-    uint32_t *src = &_sidata;
-    for (uint32_t *dst = &_sdata; dst < &_edata;) *dst++ = *src++;
-    for (uint32_t *dst = &_sbss; dst < &_ebss;) *dst++ = 0u;
-}
+static void harness_reset(void) { init_memory(); }
 
 typedef struct {
     uint32_t magic, version;
