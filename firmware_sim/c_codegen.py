@@ -10,8 +10,7 @@ loops have constant trip counts). Only integer sections are emitted: the float `
 no float can reach the tick path. The image is validated first (integer_step.image_layout.validate_image).
 
 Besides the image's sections it emits tables derived from them for the optimized kernel (the same integers,
-rearranged or combined exactly): one record per SSM state element (A.q, ssm.bm, y.m, the packed shifts and the
-rounding constant of the state update), each row's largest A.q, the (X[j], X[j+1] - X[j]) slopes of lut.exp2 and
+rearranged or combined exactly): each row's largest A.q, the (X[j], X[j+1] - X[j]) slopes of lut.exp2 and
 dt_proj.b x dt_proj.m; and TM_* flags for every bound the optimized code relies on (requantisation shifts in
 33..62, 32-bit accumulators, ...), each checked here on the image so that an image outside it builds the general path.
 
@@ -54,13 +53,6 @@ WEIGHTS_MACRO_DEF = [
 _CTYPE = {"int8": "int8_t", "uint8": "uint8_t", "int16": "int16_t", "uint16": "uint16_t", "int32": "int32_t",
           "uint32": "uint32_t", "int64": "int64_t"}
 
-SCAN_EL_STRUCT = """/* One SSM state element's constants for the optimized scan, derived from A.q, ssm.bm/bs and y.m/y.s
- * (the same integers, rearranged so one row reads one contiguous block): aq = A.q; bm = ssm.bm; ym = y.m;
- * sh = bs | (32 - bs) << 8 | (ys - 33) << 16; c = 2^(bs-1) + 2^(bs+29), so (P + c) >> bs = in + 2^29 for
- * in = rshift_round(P, bs) (the rounding half of in and the half of the state's shift by 30, in one constant). */
-typedef struct { int32_t aq, bm, ym; uint32_t sh; int64_t c; } tm_scan_el_t;
-"""
-
 LAYER_STRUCT = """typedef struct {
     const int32_t *norm_g; int64_t norm_eps;
     const int8_t *in_w; const int32_t *in_m; const int32_t *in_s;
@@ -70,12 +62,12 @@ LAYER_STRUCT = """typedef struct {
     const int8_t *dt_w; const int64_t *dt_b; const int32_t *dt_m; const int32_t *dt_s;
     const int32_t *softplus;
     const int32_t *A_q; int32_t A_shift;
-    const int32_t *dx_m; const int32_t *dx_s; const int32_t *ssm_bm; const int32_t *ssm_bs;
-    const int32_t *y_m; const int32_t *y_s;
+    const int32_t *bc_m; const int32_t *bc_s; const int32_t *dxr_m; const int32_t *dxr_s;
+    const int32_t *cy_m; const int32_t *cy_s; const int32_t *y_m; const int32_t *y_s;
     const int8_t *D_w; const int32_t *D_m; const int32_t *D_s;
     const int32_t *silu_z_p; const int32_t *silu_z_o; const int32_t *gate;
     const int8_t *out_w; const int32_t *out_m; const int32_t *out_s;
-    const tm_scan_el_t *scan_el; const int32_t *aq_max;     /* derived for the optimized scan (SCAN_EL_STRUCT) */
+    const int32_t *aq_max;                                   /* derived for the optimized scan: max_n A.q */
     const int64_t *dt_bm;                                    /* derived: dt_proj.b * dt_proj.m (exact) */
 } tm_layer_t;
 """
@@ -86,8 +78,9 @@ LAYER_FIELDS = [
     ("in_s", "in_proj.s"), ("conv_w", "conv.w"), ("conv_b", "conv.b"), ("conv_m", "conv.m"), ("conv_s", "conv.s"),
     ("silu_x_p", "silu_x.p"), ("silu_x_o", "silu_x.o"), ("xp_w", "x_proj.w"), ("xp_m", "x_proj.m"),
     ("xp_s", "x_proj.s"), ("dt_w", "dt_proj.w"), ("dt_b", "dt_proj.b"), ("dt_m", "dt_proj.m"),
-    ("dt_s", "dt_proj.s"), ("softplus", "softplus"), ("A_q", "A.q"), ("A_shift", "A.shift"), ("dx_m", "dx.m"),
-    ("dx_s", "dx.s"), ("ssm_bm", "ssm.bm"), ("ssm_bs", "ssm.bs"), ("y_m", "y.m"), ("y_s", "y.s"),
+    ("dt_s", "dt_proj.s"), ("softplus", "softplus"), ("A_q", "A.q"), ("A_shift", "A.shift"), ("bc_m", "bc.m"),
+    ("bc_s", "bc.s"), ("dxr_m", "dxr.m"), ("dxr_s", "dxr.s"), ("cy_m", "cy.m"), ("cy_s", "cy.s"), ("y_m", "y.m"),
+    ("y_s", "y.s"),
     ("D_w", "D.w"), ("D_m", "D.m"), ("D_s", "D.s"), ("silu_z_p", "silu_z.p"), ("silu_z_o", "silu_z.o"),
     ("gate", "gate"), ("out_w", "out_proj.w"), ("out_m", "out_proj.m"), ("out_s", "out_proj.s"),
 ]
@@ -148,35 +141,21 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    # Per-element y terms mulshift(h C, M, s) with |h C| <= 2^30: if every |term| bound 2^30 M / 2^s stays
-    # below 2^29, the rounding shift may be done in 32 bits (mulshift_small) with the same result.
-    y_term_32 = all(
-        float(np.max(np.asarray(secs[f"L{li}.y.m"], np.float64) * 2.0 ** (30 - np.asarray(secs[f"L{li}.y.s"],
-                                                                                       np.float64)))) < 2.0 ** 29
-        for li in range(L))
     # SiLU table position p = mulshift(v, Mp, sp), |v| <= 2^15: below 2^30 for every SiLU -> 32-bit path.
     sig_p_32 = all(32768.0 * float(secs[f"L{li}.{n}"][0]) * 2.0 ** -float(secs[f"L{li}.{n}"][1]) < 2.0 ** 30 - 1
                    for li in range(L) for n in ("silu_x.p", "silu_z.p"))
-    bs_all = np.concatenate([np.asarray(secs[f"L{li}.ssm.bs"]).reshape(-1) for li in range(L)])
-    bs_1_31 = bool(bs_all.min() >= 1 and bs_all.max() <= 31)
-    ys_all = np.concatenate([np.asarray(secs[f"L{li}.y.s"]).reshape(-1) for li in range(L)])
-    ys_33_62 = bool(ys_all.min() >= 33 and ys_all.max() <= 62)
     exp2 = np.asarray(secs["lut.exp2"], np.int64)
     exp2_diff = exp2[1:] - exp2[:-1]
-    # The optimized scan (tacmamba_step.c, scan_row) needs: every SSM input
-    # shift in 1..31 and every y shift in 33..62 (the shifts it takes from one packed word), the y terms below
-    # 2^29 (TM_Y_TERM_32), and the 2^-f table's slopes below 2^22 in magnitude (so slope << 9 fits int32 for
-    # SMMLAR). Any image outside those bounds runs the reference scan: the same integers.
-    scan_opt = bool(int(c["state_bits"]) in (16, 32) and bs_1_31 and ys_33_62 and y_term_32
-                    and np.abs(exp2_diff).max() < 2 ** 22)
-    # y = sat16(sum_n term_n + D term) in int32 when each row's bound sum_n (2^30 y.m / 2^y.s + 1) plus the D term's
-    # 2^15 127 D.m / 2^D.s stays below 2^31.
-    yacc_32 = all(
-        float(np.max(np.sum(np.asarray(secs[f"L{li}.y.m"], np.float64)
-                            * 2.0 ** (30 - np.asarray(secs[f"L{li}.y.s"], np.float64)) + 1.0, axis=1)
-                     + 32768.0 * 127.0 * np.asarray(secs[f"L{li}.D.m"], np.float64).reshape(-1)
-                     * 2.0 ** -np.asarray(secs[f"L{li}.D.s"], np.float64).reshape(-1) + 1.0)) < 2.0 ** 31
-        for li in range(L))
+    # The optimized scan (tacmamba_step.c, scan_row) needs the 2^-f table's slopes below 2^22 in magnitude (so
+    # slope << 9 fits int32 for SMMLAR) and, for the int16 state, |dxr Bc| + |dA h| + 2^30 < 2^60 so that the
+    # state's rounding shift reads t >> 29 from one word: |dxr| <= 2^31, |dA h| <= 2^45 and |Bc| at most the
+    # image's largest |rshift_round(2^15 bc.m, bc.s)| + 1. Any image outside those bounds runs the plain scan:
+    # the same integers.
+    bc_max = max(((32768 * int(m) + (1 << (int(s) - 1))) >> int(s)) + 1
+                 for li in range(L) for m, s in zip(np.asarray(secs[f"L{li}.bc.m"]).reshape(-1),
+                                                    np.asarray(secs[f"L{li}.bc.s"]).reshape(-1)))
+    scan_in_60 = 2 ** 31 * min(bc_max, 2 ** 31) + 2 ** 45 + 2 ** 30 < 2 ** 60
+    scan_opt = bool(np.abs(exp2_diff).max() < 2 ** 22 and (int(c["state_bits"]) == 32 or scan_in_60))
     dt_bm_ok = R * 127 * 32768 < 2 ** 31     # and every dt_proj.b * dt_proj.m below 2^62 (checked where emitted)
     conv_acc_32 = all(float(np.abs(np.asarray(secs[f"L{li}.conv.b"], np.float64)).max()) + K * 127 * 32768 < 2 ** 31
                       for li in range(L))
@@ -202,7 +181,11 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
               "TM_XP_S_HI": shifts_hi("x_proj.s") and E <= INT32_DOT_MAX_TERMS,
               "TM_OUT_S_HI": shifts_hi("out_proj.s") and E <= INT32_DOT_MAX_TERMS,
               "TM_SILU_O_HI": shifts_hi("silu_x.o", "silu_z.o", index=1),
-              "TM_GATE_S_HI": shifts_hi("gate", index=1), "TM_D_S_HI": shifts_hi("D.s")}
+              "TM_GATE_S_HI": shifts_hi("gate", index=1), "TM_D_S_HI": shifts_hi("D.s"),
+              # y = mulshift(sum_n h Cy, y.m, y.s) with |sum| < N 2^30 and y.m < 2^15: the product is below 2^53
+              "TM_Y_S_HI": shifts_hi("y.s") and N <= 256}
+    # dxr = sat32(rshift_round(delta xs dxr.m, dxr.s)): every shift in 1..31 -> the half is a 32-bit SMLAL accumulator
+    dxr_s_1_31 = all(1 <= int(v) <= 31 for li in range(L) for v in np.asarray(secs[f"L{li}.dxr.s"]).reshape(-1))
     acc_e_32 = E <= INT32_DOT_MAX_TERMS
     n_out = C * D
     kernel_h = "\n".join([
@@ -219,13 +202,12 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
         f"#define TM_D {D}", f"#define TM_E {E}", f"#define TM_N {N}", f"#define TM_K {K}",
         f"#define TM_KM1 {max(K - 1, 1)}", f"#define TM_R {R}", f"#define TM_C {C}", f"#define TM_L {L}",
         f"#define TM_REVIN_MODE {int(c['revin_mode'])}", f"#define TM_STATE_BITS {int(c['state_bits'])}",
-        f"#define TM_Y_TERM_32 {int(y_term_32)}",
-        f"#define TM_BS_1_31 {int(bs_1_31)}", f"#define TM_YS_33_62 {int(ys_33_62)}",
         f"#define TM_SIG_P_32 {int(sig_p_32)}",
-        f"#define TM_SCAN_OPT_OK {int(scan_opt)}", f"#define TM_YACC_32 {int(yacc_32)}",
+        f"#define TM_SCAN_OPT_OK {int(scan_opt)}",
         f"#define TM_CONV_ACC_32 {int(conv_acc_32)}",
         *[f"#define {k} {int(v)}" for k, v in req_hi.items()],
         f"#define TM_SIG_S_1_31 {int(sig_s_1_31)}", f"#define TM_SP_32 {int(sp_32)}",
+        f"#define TM_DXR_S_1_31 {int(dxr_s_1_31)}",
         f"typedef {'int32_t' if acc_d_32 else 'int64_t'} tm_acc_d;   /* dot products over d_model terms */",
         f"typedef {'int32_t' if acc_e_32 else 'int64_t'} tm_acc_e;   /* dot products over d_inner terms */",
         f"#define TM_ACC_D_32 {int(acc_d_32)}", f"#define TM_ACC_E_32 {int(acc_e_32)}",
@@ -248,12 +230,11 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
         "#define TM_STEP_MARK(step) ((void)0)",
         "#endif", "",
         *WEIGHTS_MACRO_DEF,
-        SCAN_EL_STRUCT,
         LAYER_STRUCT,
     ]
     for name in needed:
         parts.append(_array(name, secs[name]))
-    parts.append(_exp2_diff_array(exp2_diff))
+    parts.append(_exp2_diff_array(exp2))
     for li in range(L):
         parts.append(_scan_tables(li, secs, E, N))
         bm = [int(b) * int(m) for b, m in zip(np.asarray(secs[f"L{li}.dt_proj.b"]).reshape(-1),
@@ -272,7 +253,7 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
                 vals.append(f"INT64_C({v})" if fld == "norm_eps" else str(v))
             else:
                 vals.append(c_ident(sec))
-        vals += [f"TM_L{li}_SCAN_EL", f"TM_L{li}_AQ_MAX", f"TM_L{li}_DT_BM"]
+        vals += [f"TM_L{li}_AQ_MAX", f"TM_L{li}_DT_BM"]
         layer_inits.append("    {" + ", ".join(vals) + "}")
     parts.append(f"static const tm_layer_t TM_LAYERS[TM_L] {WEIGHTS_MACRO}(TM_LAYERS) = {{\n"
                  + ",\n".join(layer_inits) + "\n};")
@@ -294,41 +275,34 @@ def generate(image: FirmwareImage, out_dir: Path, step_marks: bool = False) -> G
                             flash_weight_bytes=flash_weight_bytes(image), ram_state_bytes=ram_state_bytes(image))
 
 
-def _exp2_diff_array(diff: np.ndarray) -> str:
-    """The slopes X[j+1] - X[j] of lut.exp2 (256 entries): pre-shifted by 9 for the DSP path's SMMLAR (w << 7), raw
-    for the 32-bit split interpolation elsewhere. Derived from the image's table, not recomputed."""
-    def body(v):
-        vals = [str(int(x)) for x in v]
-        return ",\n".join("    " + ", ".join(vals[i:i + 12]) for i in range(0, len(vals), 12))
-    decl = f"static const int32_t TM_EXP2_DIFF[256] {WEIGHTS_MACRO}(TM_EXP2_DIFF) __attribute__((aligned(4), unused))"
-    return ("/* lut.exp2 slopes X[j+1] - X[j] (x 2^9 on DSP cores) */\n"
+def _exp2_diff_array(exp2: np.ndarray) -> str:
+    """Tables derived from lut.exp2 X (257 entries, the image's table, not recomputed). DSP cores: TM_EXP2_XD, int64
+    [256] whose low word is X[j] and high word 2^9 (X[j+1] - X[j]) (little-endian pairs), so one LDRD reads both
+    operands of the SMMLAR (w << 7); elsewhere TM_EXP2_DIFF, the raw slopes X[j+1] - X[j] for the 32-bit split
+    interpolation."""
+    def body(v, fmt=str):
+        vals = [fmt(int(x)) for x in v]
+        return ",\n".join("    " + ", ".join(vals[i:i + 8]) for i in range(0, len(vals), 8))
+    x = np.asarray(exp2, np.int64)
+    diff = x[1:] - x[:-1]
+    pairs = [int(d) * 512 * 2 ** 32 + int(v) for v, d in zip(x[:-1], diff)]     # X[j] >= 0, so no borrow
+    return ("/* lut.exp2 as (X[j], 2^9 (X[j+1] - X[j])) word pairs on DSP cores; the raw slopes X[j+1] - X[j] "
+            "elsewhere */\n"
             "#if defined(__ARM_FEATURE_DSP) && __ARM_FEATURE_DSP \\\n"
             "    && !(defined(TM_KERNEL_REFERENCE) && TM_KERNEL_REFERENCE)\n"
-            f"{decl} = {{\n{body(diff * 512)}\n}};\n#else\n{decl} = {{\n{body(diff)}\n}};\n#endif\n")
+            f"static const int64_t TM_EXP2_XD[256] {WEIGHTS_MACRO}(TM_EXP2_XD) __attribute__((aligned(8), unused)) = "
+            f"{{\n{body(pairs, lambda v: f'INT64_C({v})')}\n}};\n#else\n"
+            f"static const int32_t TM_EXP2_DIFF[256] {WEIGHTS_MACRO}(TM_EXP2_DIFF) "
+            "__attribute__((aligned(4), unused)) = "
+            f"{{\n{body(diff)}\n}};\n#endif\n")
 
 
 def _scan_tables(li: int, secs: dict, E: int, N: int) -> str:
-    """TM_L{li}_SCAN_EL (tm_scan_el_t [E N], see SCAN_EL_STRUCT) and TM_L{li}_AQ_MAX (int32 [E], max_n A.q[e, n])."""
-    L = f"L{li}."
-    aq = np.asarray(secs[L + "A.q"], np.int64).reshape(E, N)
-    bm = np.asarray(secs[L + "ssm.bm"], np.int64).reshape(E, N)
-    bs = np.asarray(secs[L + "ssm.bs"], np.int64).reshape(E, N)
-    ym = np.asarray(secs[L + "y.m"], np.int64).reshape(E, N)
-    ys = np.asarray(secs[L + "y.s"], np.int64).reshape(E, N)
-    bsc = np.clip(bs, 1, 31)          # out-of-range images never take the optimized path (TM_SCAN_OPT_OK 0)
-    sh = bsc | ((32 - bsc) << 8) | (np.clip(ys - 33, 0, 255) << 16)
-    rows = []
-    for e in range(E):
-        for n in range(N):
-            b = int(bsc[e, n])
-            cc = (1 << (b - 1)) + (1 << (b + 29))
-            rows.append(f"    {{{int(aq[e, n])}, {int(bm[e, n])}, {int(ym[e, n])}, {int(sh[e, n])}u, INT64_C({cc})}}")
-    el = (f"static const tm_scan_el_t TM_L{li}_SCAN_EL[{E * N}] {WEIGHTS_MACRO}(TM_L{li}_SCAN_EL) "
-          "__attribute__((aligned(8), unused)) = {\n"
-          + ",\n".join(rows) + "\n};\n")
+    """TM_L{li}_AQ_MAX (int32 [E], max_n A.q[e, n]): the optimized scan's per-row test that no decay underflows."""
+    aq = np.asarray(secs[f"L{li}.A.q"], np.int64).reshape(E, N)
     mx = ", ".join(str(int(v)) for v in aq.max(axis=1))
-    return el + (f"static const int32_t TM_L{li}_AQ_MAX[{E}] {WEIGHTS_MACRO}(TM_L{li}_AQ_MAX) "
-                 f"__attribute__((aligned(4), unused)) = {{{mx}}};\n")
+    return (f"static const int32_t TM_L{li}_AQ_MAX[{E}] {WEIGHTS_MACRO}(TM_L{li}_AQ_MAX) "
+            f"__attribute__((aligned(4), unused)) = {{{mx}}};\n")
 
 
 def _write(path: Path, text: str) -> None:

@@ -1,5 +1,5 @@
 /* TacMamba integer step in C99 (GCC inline assembly only in the optimized Arm builds): integer_step/QUANTIZATION.md
- * (spec_version 1) section 5.
+ * (spec_version 2) section 5.
  *
  * One tick: streaming RevIN (5.1) -> embedding (5.2) -> n_layers x Mamba block (5.3, Eq. 2 of the
  * paper: h_t = exp(Delta_t A) h_{t-1} + Delta_t B_t x_t) -> final RMSNorm (5.4). The sizes, weights,
@@ -20,7 +20,7 @@
 
 /* TM_KERNEL_REFERENCE=1 (a -D flag) builds the plain C reference kernel: no DSP instructions, no inline assembly,
  * the scan as the spec writes it. The default builds the optimized kernel: on Armv7E-M cores (Cortex-M4/M7,
- * __ARM_FEATURE_DSP) SMLAD/SXTB16 dot products and SMMULR/SMMLAR/SMLAL/SSAT in the scan; on ARMv6-M (Cortex-M0+)
+ * __ARM_FEATURE_DSP) SMLAD/SXTB16 dot products and SMMULR/SMMLAR/SMULL/SMLAL/SSAT in the scan; on ARMv6-M (Cortex-M0+)
  * the same restructured scan with inline 16 x 16 MULS sequences instead of libgcc's 64-bit multiply; on the host
  * plain C. The shortcuts are exact identities (nested floors, products regrouped) or hold under bounds that codegen
  * proves from the image (the TM_* flags of fw_model_data.h; an image outside a bound takes the general path).
@@ -40,10 +40,9 @@
 #if TM_KERNEL_REFERENCE
 /* The reference kernel takes none of codegen's proven shortcuts: every requantisation through the general
  * rshift_round, 64-bit accumulators where the spec writes int64. */
-#undef TM_Y_TERM_32
-#undef TM_BS_1_31
-#undef TM_YS_33_62
 #undef TM_SIG_P_32
+#undef TM_Y_S_HI
+#undef TM_DXR_S_1_31
 #undef TM_CONV_ACC_32
 #undef TM_IN_S_HI
 #undef TM_XP_S_HI
@@ -54,10 +53,9 @@
 #undef TM_SIG_S_1_31
 #undef TM_SP_32
 #undef TM_DT_BM_OK
-#define TM_Y_TERM_32 0
-#define TM_BS_1_31 0
-#define TM_YS_33_62 0
 #define TM_SIG_P_32 0
+#define TM_Y_S_HI 0
+#define TM_DXR_S_1_31 0
 #define TM_CONV_ACC_32 0
 #define TM_IN_S_HI 0
 #define TM_XP_S_HI 0
@@ -95,6 +93,9 @@ static tm_state_t ssm_state[TM_C][TM_L][TM_E][TM_N];
 
 /* --- per-tick scratch (static, not stack: the stack high-water mark stays small) --- */
 static int16_t s_h[TM_D], s_u[TM_D], s_xz[2 * TM_E], s_xs[TM_E], s_dbc[TM_R + 2 * TM_N], s_yg[TM_E];
+/* per state index n: (Bc_n, Cy_n) = (B / nu in Q(30 - q), C nu / max(nu)), spec 5.3 steps 7-8; interleaved so the
+ * scan reads both with one LDRD */
+static i32 s_bccy[2 * TM_N] __attribute__((aligned(8)));
 
 /* ------------------------------------------------------------------ primitives (spec section 1) */
 /* rshift_round(v, s) = (v + 2^(s-1)) >> s, computed as floor((floor(v / 2^(s-1)) + 1) / 2), which is the
@@ -178,32 +179,8 @@ static inline i64 smlal(i64 acc, i32 a, i32 b) {
 #endif
 }
 
-/* mulshift(a, m, s) = rshift_round(a * m, s) for 1 <= s <= 31 (codegen sets TM_BS_1_31 when every SSM input
- * shift of the image lies there): the half 2^(s-1) fits 32 bits and is the accumulator of one SMLAL, and
- * the shift of the two halves needs no s >= 32 case. Same integer as mulshift, fewer instructions in the
- * hottest loop. */
-static inline i64 mulshift_1_31(i32 a, i32 m, int s) {
-    const u64 t = (u64)smlal((i64)(1u << (s - 1)), a, m);
-    const u32 lo = (u32)t, hi = (u32)(t >> 32);
-    return (i64)(((u64)(u32)((i32)hi >> s) << 32) | ((lo >> s) | (hi << (32 - s))));
-}
-
-/* New SSM state sat16(rshift_round(v, 30)) for v = dA h + in. |v| < 2^61 (dA <= 2^30, |h| < 2^15, |in| < 2^47
- * by the spec's bounds), so the shifted value fits 32 bits: only the low word of the 64-bit shift is
- * formed, and the saturation is a 32-bit compare (SSAT on DSP cores). Same integer as the spec. The
- * product dA h is accumulated onto in + 2^29 by one SMLAL. */
-static inline int16_t state_update(i32 dA, i32 h, i64 in) {
-    const u64 t = (u64)smlal(in + ((i64)1 << 29), dA, h);
-    const i32 r = (i32)(((u32)t >> 30) | ((u32)(t >> 32) << 2));
-#if defined(__ARM_FEATURE_SAT) && __ARM_FEATURE_SAT && !TM_KERNEL_REFERENCE
-    return (int16_t)__ssat(r, 16);
-#else
-    return (int16_t)(r > 32767 ? 32767 : (r < -32768 ? -32768 : r));
-#endif
-}
-
 /* rshift_round(v, s) when the result is known to satisfy |result| < 2^30 (codegen checks the bound from
- * the image: TM_Y_TERM_32): then v >> (s - 1) fits 32 bits and only the low word of the 64-bit shift is
+ * the image): then v >> (s - 1) fits 32 bits and only the low word of the 64-bit shift is
  * needed, (lo >> sh) | (hi << (32 - sh)) for 1 <= sh <= 31, or the high word for s > 32. */
 static inline i32 mulshift_small(i64 v, int s) {
     i32 q;
@@ -270,18 +247,43 @@ static inline int16_t sat16(i64 v) {
     return (int16_t)(v < 0 ? -32768 : 32767);
 }
 
-/* Store the new SSM state element h = rshift_round(dA h + in, 30) (saturated) and return it on the int16
- * grid that y reads (spec 5.3 step 7; 5.5). */
+/* mulshift(a, m, s) = rshift_round(a * m, s) for 1 <= s <= 31 (TM_DXR_S_1_31): the half 2^(s-1) fits 32 bits and
+ * is the accumulator of one SMLAL, and the two-word shift needs no s >= 32 case. */
+static inline i64 mulshift_1_31(i32 a, i32 m, int s) {
+    const u64 t = (u64)smlal((i64)(1u << (s - 1)), a, m);
+    const u32 lo = (u32)t, hi = (u32)(t >> 32);
+    return (i64)(((u64)(u32)((i32)hi >> s) << 32) | ((lo >> s) | (hi << (32 - s))));
+}
+
+/* mulshift(a, m, s) for |a| < 2^38, 0 <= m < 2^15 and 33 <= s <= 62 (TM_Y_S_HI): |a m| < 2^53, so floor(a m / 2^(s-1))
+ * is the product's high word shifted by s - 33; its high word is hi(a) m + the carry of lo(a) m (UMULL + MLA). */
+static inline i64 y_requant_hi(i64 a, i32 m, int s) {
+    const u32 lo = (u32)(u64)a;
+    const i32 hi = (i32)(u32)((u64)a >> 32);
+    const i32 phi = (i32)(u32)(((u64)lo * (u32)m) >> 32) + hi * m;
+    const i32 q = phi >> (s - 33);
+    return (q >> 1) + (q & 1);
+}
+
+/* sat(v, 32): the high word is the low word's sign extension, else saturate. */
+static inline i32 sat32(i64 v) {
+    const i32 lo = (i32)(u32)(u64)v, hi = (i32)(u32)((u64)v >> 32);
+    return hi == (lo >> 31) ? lo : (hi < 0 ? (-2147483647 - 1) : 2147483647);
+}
+
+/* Store the new SSM state element h = sat(rshift_round(dA h + in, 30)) for in = dxr Bc and return it on the
+ * int16 grid that y reads (spec 5.3 step 7; 5.5). |dA h + in| + 2^29 < 2^63 (the spec's bound), so the 64-bit
+ * sum never overflows. */
 static inline int16_t state_store(i32 dA, tm_state_t *slot, i64 in) {
+    const i64 h = rshift_round(smlal(in, dA, *slot), 30);
 #if TM_STATE_BITS == 32
-    const i64 h = rshift_round(smull(dA, *slot) + in, 30);
-    const i32 h32 = (i32)(h > 2147483647 ? 2147483647 : (h < -2147483647 - 1 ? -2147483647 - 1 : h));
+    const i32 h32 = sat32(h);
     *slot = h32;
     return sat16(rshift_round((i64)h32, 16));
 #else
-    const int16_t h = state_update(dA, *slot, in);
-    *slot = h;
-    return h;
+    const int16_t h16 = sat16(h);
+    *slot = h16;
+    return h16;
 #endif
 }
 
@@ -400,7 +402,8 @@ static inline i32 smmulr(i32 a, i32 b) { return (i32)((smull(a, b) + ((i64)1 << 
 static inline i32 exp2_q30_small(u32 t) {
     const u32 j = (t >> 16) & 0xFFu, k = t >> 24;
 #if TM_DSP
-    const i32 m = smmlar(TM_LUT_EXP2[j], TM_EXP2_DIFF[j], (i32)((t & 0xFFFFu) << 7));
+    const i64 xd = TM_EXP2_XD[j];                   /* words X[j], 2^9 (X[j+1] - X[j]): one LDRD */
+    const i32 m = smmlar((i32)(u32)(u64)xd, (i32)(u32)((u64)xd >> 32), (i32)((t & 0xFFFFu) << 7));
 #else
     const i32 d = TM_EXP2_DIFF[j];
     const i32 m = TM_LUT_EXP2[j] + ((d * (i32)((t >> 8) & 0xFFu) + ((d * (i32)(t & 0xFFu) + 0x8000) >> 8)) >> 8);
@@ -576,7 +579,8 @@ static inline tm_acc_e dot_e(const int8_t *w, const int16_t *x) {
 }
 
 /* ------------------------------------------------------------------ optimized selective scan (5.3 steps 7-8)
- * The same integers as the spec's per-element formulas, with the per-element work cut to a few multiplies:
+ * The same integers as the spec's formulas, with the per-element work cut to three multiplies (the factored state
+ * scale moved every requantisation out of the element loop: Bc, Cy once per state index, dxr and y once per row):
  *  - t = rshift_round(delta Aq, ts) = rshift_round((delta << (32 - ts)) Aq, 32): one SMMULR when the row's
  *    delta < 2^(ts-1) (so delta << (32 - ts) fits int32) and ts <= 32; and when t < 31 2^24 for the row's largest
  *    Aq (t grows with Aq, delta >= 0), no element of the row decays to 0, so the per-element test goes too.
@@ -584,11 +588,12 @@ static inline tm_acc_e dot_e(const int8_t *w, const int16_t *x) {
  *  - 2^-t: X[j] + rshift_round(dX[j] w, 16) = X[j] + rshift_round((dX[j] 2^9)(w 2^7), 32), one SMMLAR
  *    (|dX| < 2^22, checked by codegen); elsewhere the split w = wh 2^8 + wl keeps both products below 2^30:
  *    rshift_round(dX w, 16) = (dX wh + ((dX wl + 2^15) >> 8)) >> 8 (nested floors). Then rshift_round(m, k).
- *  - in + 2^29 = (p bm + c) >> bs with c = 2^(bs-1) + 2^(bs+29) (floor((floor(v / 2^bs) + a) = floor((v + a 2^bs)
- *    / 2^bs)), one SMLAL and a two-word shift; |p bm + c| < 2^61 + 2^61.
- *  - h = sat16((in + 2^29 + dA h) >> 30): one SMLAL; |dA h + in| < 2^61, so the shifted value fits 32 bits.
- *  - y term rshift_round(hC ym, ys), ys >= 33: only the high word of the product, ((hi >> (ys - 33)) + 1) >> 1;
- *    |term| < 2^29 (TM_Y_TERM_32), so the +1 cannot overflow. */
+ *  - int16 state: t = dxr Bc + dA h by one SMULL and one SMLAL; codegen proves |t| < 2^60 - 2^30 from the image's
+ *    largest |Bc| (TM_SCAN_OPT_OK), so t >> 29 fits one word and rshift_round(t, 30) = ((t >> 29) + 1) >> 1
+ *    (nested floors), whose last shift is the operand shift of the saturating SSAT.
+ *  - int32 state (5.5): t = dxr Bc + 2^29 + dA h, |t| < 2^63; t >> 30 fits int32 iff bits 63..61 of t agree, else
+ *    it saturates. y reads h16 = rshift_round(h32, 16) = ((h32 >> 15) + 1) >> 1.
+ *  - y: sum_n h Cy, one SMLAL per element into the row's 64-bit sum (|h Cy| <= 2^30). */
 #define TM_SCAN_OPT (TM_SCAN_OPT_OK && !TM_KERNEL_REFERENCE)
 #if TM_SCAN_OPT
 /* acc + dA h for the decay dA in [0, 2^30] and the int16 state h. ARMv6-M: dA = aH 2^15 + aL (aL < 2^15) gives two
@@ -620,98 +625,161 @@ static inline i64 smlal_decay(i64 acc, i32 dA, i32 h) {
 #endif
 }
 
-/* One state element: new h (stored) and its y term. */
-static inline __attribute__((always_inline)) i32 scan_el(const tm_scan_el_t *el, i32 dA, i32 dx, i32 b, i32 cn,
-                                                         tm_state_t *slot) {
-    const u32 sh = el->sh;
-    const u64 v = (u64)smlal(el->c, dx * b, el->bm);                        /* p bm + c, p = dx B */
-    const u32 lo = (u32)v, hi = (u32)(v >> 32);
-#if TM_DSP
-    /* register-specified shifts read the bottom byte of the shift register: sh's bytes are bs and 32 - bs */
-    u32 ilo, ihi;
-    __asm__("lsr %0, %2, %4\n\t"
-            "lsr %1, %4, #8\n\t"
-            "lsl %1, %3, %1\n\t"
-            "orr %0, %0, %1\n\t"
-            "asr %1, %3, %4"
-            : "=&r"(ilo), "=&r"(ihi) : "r"(lo), "r"(hi), "r"(sh));
-    const i64 in = (i64)(((u64)ihi << 32) | ilo);                                            /* in + 2^29 */
-#else
-    const u32 bs = sh & 0xFFu, rbs = (sh >> 8) & 0xFFu;
-    const i64 in = (i64)(((u64)(u32)((i32)hi >> bs) << 32) | ((lo >> bs) | (hi << rbs)));   /* in + 2^29 */
-#endif
+/* One state element: the new state h (stored), returned on the int16 grid y reads. */
+static inline __attribute__((always_inline)) i32 scan_el(i32 dA, i32 dxr, i32 bc, tm_state_t *slot) {
 #if TM_STATE_BITS == 32
-    /* spec 5.5: h32 = sat32((in + 2^29 + dA h32) >> 30), |dA h32| < 2^61 and |in| <= 2^60; t >> 30 fits int32 iff
-     * bits 63..61 of t agree, else it saturates. y reads h16 = rshift_round(h32, 16) = ((h32 >> 15) + 1) >> 1. */
-    const u64 t = (u64)smlal(in, dA, *slot);
+    const u64 t = (u64)smlal(smull(dxr, bc) + ((i64)1 << 29), dA, *slot);
     const i32 thi = (i32)(u32)(t >> 32);
     const i32 r = (i32)(((u32)t >> 30) | ((u32)thi << 2));
     const i32 h32 = (thi >> 29) == (r >> 31) ? r : (thi < 0 ? (-2147483647 - 1) : 2147483647);
     *slot = h32;
     const i32 q16 = h32 >> 15;
-    const i32 h = sat16_32((q16 >> 1) + (q16 & 1));
+    return sat16_32((q16 >> 1) + (q16 & 1));
 #else
-    const u64 t = (u64)smlal_decay(in, dA, *slot);
-    const i32 r = (i32)(((u32)t >> 30) | ((u32)(t >> 32) << 2));
+    const u64 t = (u64)smlal_decay(smull(dxr, bc), dA, *slot);
+    const i32 r29 = (i32)(((u32)t >> 29) | ((u32)(t >> 32) << 3));          /* t >> 29 */
 #if TM_DSP
-    const i32 h = __ssat(r, 16);
+    i32 h;
+    __asm__("ssat %0, #16, %1, asr #1" : "=r"(h) : "r"(r29 + 1));
 #else
+    const i32 r = (r29 + 1) >> 1;
     const i32 h = r > 32767 ? 32767 : (r < -32768 ? -32768 : r);
 #endif
     *slot = (int16_t)h;
+    return h;
 #endif
-    const i32 q = (i32)((u64)smull(h * cn, el->ym) >> 32) >> (sh >> 16);
-    return (q + 1) >> 1;
 }
 
-#if TM_YACC_32
-typedef i32 tm_yacc_t;
-#else
-typedef i64 tm_yacc_t;
+#if TM_DSP && TM_STATE_BITS == 16
+/* The int16-state element of scan_el on Armv7E-M as one asm block (GCC spilled the row's 64-bit y sum when the same
+ * instructions came from C): h = SSAT16(((dxr bc + dA h) >> 29) + 1) >> 1), stored, and y += h cy. */
+static inline __attribute__((always_inline)) void scan_el_dsp(i32 dA, i32 dxr, i32 bc, i32 cy, int16_t *slot,
+                                                              u32 *ylo, u32 *yhi) {
+    u32 lo, hi;
+    i32 h = *slot;
+    __asm__("smull %[lo], %[hi], %[dxr], %[bc]\n\t"
+            "smlal %[lo], %[hi], %[dA], %[h]\n\t"
+            "lsrs %[lo], %[lo], #29\n\t"
+            "orr %[lo], %[lo], %[hi], lsl #3\n\t"
+            "adds %[lo], %[lo], #1\n\t"
+            "ssat %[h], #16, %[lo], asr #1\n\t"
+            "smlal %[ylo], %[yhi], %[h], %[cy]"
+            : [lo] "=&r"(lo), [hi] "=&r"(hi), [h] "+r"(h), [ylo] "+r"(*ylo), [yhi] "+r"(*yhi)
+            : [dxr] "r"(dxr), [bc] "r"(bc), [dA] "r"(dA), [cy] "r"(cy)
+            : "cc");
+    *slot = (int16_t)h;
+}
 #endif
 
+#if TM_DSP && TM_STATE_BITS == 16 && TM_N <= 128
+#define TM_SCAN_ROW_ASM 1
+/* The fast-path row of the int16 state on Armv7E-M in one assembly block, fully unrolled over the N elements (GCC
+ * spilled the row's 64-bit y sum and pointers when the same instructions came from C): per element the decay
+ * dA = rshift_round(X[j] + rshift_round(dX[j] w, 16), k) of t = SMMULR(ds, Aq) (exp2_q30_small), then
+ * h = SSAT16((((dxr Bc + dA h) >> 29) + 1) >> 1) (scan_el), stored, and y += h Cy: 24 instructions, 13 registers.
+ * N <= 128 keeps every offset inside the LDRD immediate range. */
+static inline __attribute__((always_inline)) i64 scan_row_asm(const int32_t *aq, i32 ds, i32 dxr, int16_t *hr) {
+    u32 ylo = 0, yhi = 0, t0, t1, t2, t3, t4;
+    __asm__ volatile(
+        ".set tm_n, 0\n\t"
+        ".rept %c[N]\n\t"
+        "ldr %[t0], [%[aq], #(4 * tm_n)]\n\t"
+        "smmulr %[t0], %[ds], %[t0]\n\t"                /* t = delta |A| / ln 2, Q24 */
+        "ubfx %[t1], %[t0], #16, #8\n\t"                /* j */
+        "add %[t1], %[xd], %[t1], lsl #3\n\t"
+        "ldrd %[t2], %[t3], [%[t1]]\n\t"                /* X[j], 2^9 dX[j] */
+        "lsr %[t1], %[t0], #24\n\t"                     /* k */
+        "lsl %[t0], %[t0], #16\n\t"
+        "lsr %[t0], %[t0], #9\n\t"                      /* w << 7 */
+        "smmlar %[t2], %[t3], %[t0], %[t2]\n\t"         /* m */
+        "mov %[t0], #1\n\t"
+        "lsl %[t0], %[t0], %[t1]\n\t"
+        "add %[t2], %[t2], %[t0], asr #1\n\t"
+        "asr %[t2], %[t2], %[t1]\n\t"                   /* dA = rshift_round(m, k) */
+        "ldrsh %[t0], [%[hr], #(2 * tm_n)]\n\t"         /* h */
+        "ldrd %[t1], %[t3], [%[bccy], #(8 * tm_n)]\n\t" /* Bc, Cy */
+        "smull %[t4], %[t1], %[dxr], %[t1]\n\t"
+        "smlal %[t4], %[t1], %[t2], %[t0]\n\t"          /* dxr Bc + dA h */
+        "lsrs %[t4], %[t4], #29\n\t"
+        "orr %[t4], %[t4], %[t1], lsl #3\n\t"
+        "adds %[t4], %[t4], #1\n\t"
+        "ssat %[t0], #16, %[t4], asr #1\n\t"
+        "strh %[t0], [%[hr], #(2 * tm_n)]\n\t"
+        "smlal %[ylo], %[yhi], %[t0], %[t3]\n\t"
+        ".set tm_n, tm_n + 1\n\t"
+        ".endr"
+        : [ylo] "+r"(ylo), [yhi] "+r"(yhi), [t0] "=&r"(t0), [t1] "=&r"(t1), [t2] "=&r"(t2), [t3] "=&r"(t3),
+          [t4] "=&r"(t4)
+        : [aq] "r"(aq), [hr] "r"(hr), [bccy] "r"(s_bccy), [xd] "r"(TM_EXP2_XD), [ds] "r"(ds), [dxr] "r"(dxr),
+          [N] "i"(TM_N)
+        : "cc", "memory");
+    return (i64)(((u64)yhi << 32) | ylo);
+}
+#else
+#define TM_SCAN_ROW_ASM 0
+#endif
+
+/* acc + h c for |h|, |c| <= 2^15: one SMLAL on ARMv7-M; elsewhere the product fits int32 (one MULS). */
+static inline i64 ymac(i64 acc, i32 h, i32 c) {
+#if (defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_7M__))
+    return smlal(acc, h, c);
+#else
+    return acc + (i64)(h * c);
+#endif
+}
+
 /* The general row (large Delta): t in 64 bits and the spec's t >= 31 2^24 test per element. Rare, not unrolled. */
-static __attribute__((noinline)) tm_yacc_t scan_row_general(const tm_scan_el_t *el, i32 delta, int t_shift,
-                                                            i32 dx, const int16_t *B, const int16_t *Cv,
-                                                            tm_state_t *hr) {
-    tm_yacc_t yacc = 0;
+static __attribute__((noinline)) i64 scan_row_general(const int32_t *aq, i32 delta, int t_shift, i32 dxr,
+                                                      tm_state_t *hr) {
+    i64 yacc = 0;
     for (int n = 0; n < TM_N; n++) {
-        const i64 t = rshift_round(smull(delta, el[n].aq), t_shift);
+        const i64 t = rshift_round(smull(delta, aq[n]), t_shift);
         const i32 dA = t >= ((i64)31 << 24) ? 0 : exp2_q30_small((u32)t);
-        yacc += scan_el(&el[n], dA, dx, B[n], Cv[n], &hr[n]);
+        yacc = ymac(yacc, scan_el(dA, dxr, s_bccy[2 * n], &hr[n]), s_bccy[2 * n + 1]);
     }
     return yacc;
 }
 
-/* sum_n y term of row e after updating its N state elements (spec 5.3 steps 7-8 without the D term). */
-static inline __attribute__((always_inline)) tm_yacc_t scan_row(const tm_scan_el_t *el, i32 aq_max, i32 delta,
-                                                                const int t_shift, i32 dx, const int16_t *B,
-                                                                const int16_t *Cv, tm_state_t *hr) {
+/* sum_n h Cy of row e after updating its N state elements (spec 5.3 steps 7-8 before the y requantisation). */
+static inline __attribute__((always_inline)) i64 scan_row(const int32_t *aq, i32 aq_max, i32 delta,
+                                                          const int t_shift, i32 dxr, tm_state_t *hr) {
 #if defined(TM_SCAN_FORCE_GENERAL) && TM_SCAN_FORCE_GENERAL
     (void)aq_max;   /* test builds: every row through the general loop */
 #else
     if (t_shift >= 1 && t_shift <= 32 && delta < ((i32)1 << (t_shift - 1))) {
         const i32 ds = delta * ((i32)1 << (32 - t_shift));
         if (smmulr(ds, aq_max) < ((i32)31 << 24)) {
-            tm_yacc_t yacc = 0;
+#if TM_SCAN_ROW_ASM
+            return scan_row_asm(aq, ds, dxr, hr);
+#endif
+            i64 yacc = 0;
 #if TM_DSP
             /* two passes on Armv7E-M: the row's decays first, then the state and y updates (fewer live registers
              * per loop, no spills); on ARMv6-M the one-pass loop is shorter */
             i32 dA[TM_N];
-#pragma GCC unroll 1
-            for (int n = 0; n < TM_N; n++) dA[n] = exp2_q30_small((u32)smmulr(ds, el[n].aq));
-#pragma GCC unroll 2
-            for (int n = 0; n < TM_N; n++) yacc += scan_el(&el[n], dA[n], dx, B[n], Cv[n], &hr[n]);
+#pragma GCC unroll 4
+            for (int n = 0; n < TM_N; n++) dA[n] = exp2_q30_small((u32)smmulr(ds, aq[n]));
+#if TM_STATE_BITS == 16
+            u32 ylo = 0, yhi = 0;
+#pragma GCC unroll 4
+            for (int n = 0; n < TM_N; n++) scan_el_dsp(dA[n], dxr, s_bccy[2 * n], s_bccy[2 * n + 1], &hr[n], &ylo, &yhi);
+            yacc = (i64)(((u64)yhi << 32) | ylo);
 #else
-#pragma GCC unroll 1
+#pragma GCC unroll 4
             for (int n = 0; n < TM_N; n++)
-                yacc += scan_el(&el[n], exp2_q30_small((u32)smmulr(ds, el[n].aq)), dx, B[n], Cv[n], &hr[n]);
+                yacc = ymac(yacc, scan_el(dA[n], dxr, s_bccy[2 * n], &hr[n]), s_bccy[2 * n + 1]);
+#endif
+#else
+#pragma GCC unroll 2
+            for (int n = 0; n < TM_N; n++)
+                yacc = ymac(yacc, scan_el(exp2_q30_small((u32)smmulr(ds, aq[n])), dxr, s_bccy[2 * n], &hr[n]),
+                            s_bccy[2 * n + 1]);
 #endif
             return yacc;
         }
     }
 #endif
-    return scan_row_general(el, delta, t_shift, dx, B, Cv, hr);
+    return scan_row_general(aq, delta, t_shift, dxr, hr);
 }
 #endif
 
@@ -791,6 +859,17 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
 #endif
     }
     const int16_t *dr = s_dbc, *B = s_dbc + TM_R, *Cv = s_dbc + TM_R + TM_N;
+    /* 7-8. the state-index factors of the scan, once per tick: Bc = B / nu, Cy = C nu / max(nu) */
+    TM_STEP_MARK(TM_STEP_SCAN);
+    for (int n = 0; n < TM_N; n++) {
+#if TM_KERNEL_REFERENCE
+        s_bccy[2 * n] = sat32(mulshift(B[n], P->bc_m[n], P->bc_s[n]));
+        s_bccy[2 * n + 1] = sat16(mulshift(Cv[n], P->cy_m[n], P->cy_s[n]));
+#else
+        s_bccy[2 * n] = sat32(mulshift32(B[n], P->bc_m[n], P->bc_s[n]));
+        s_bccy[2 * n + 1] = sat16(mulshift32(Cv[n], P->cy_m[n], P->cy_s[n]));
+#endif
+    }
     /* Steps X_PROJ_DELTA (its dt_proj half), SCAN and GATE are fused per inner channel e, so their markers
      * open once per e. */
     for (int e = 0; e < TM_E; e++) {
@@ -809,56 +888,48 @@ static inline __attribute__((always_inline)) void layer_step(const tm_layer_t *P
         for (int r = 0; r < TM_R; r++) acc += (i32)wr[r] * (i32)dr[r];
         const i32 delta = softplus_q26(sat16(mulshift(acc, P->dt_m[e], P->dt_s[e])), P->softplus);
 #endif
-        /* 7. selective SSM row e, Eq. (2): h = exp(Delta A) h + (Delta x) B */
+        /* 7. selective SSM row e, Eq. (2): h = exp(Delta A) h + (Delta x / rho) (B / nu) */
         TM_STEP_MARK(TM_STEP_SCAN);
         const i32 xs = s_xs[e];
-        /* (delta xs) dx.m = delta (xs dx.m): the same product, and |xs dx.m| < 2^15 2^15 fits int32 (M15). */
 #if TM_KERNEL_REFERENCE
-        const i32 dx = sat16(mulshift((i64)delta * xs, P->dx_m[e], P->dx_s[e]));
+        const i32 dxr = sat32(mulshift((i64)delta * xs, P->dxr_m[e], P->dxr_s[e]));
 #else
-        const i32 dx = sat16_rshift_round(smull(delta, xs * P->dx_m[e]), P->dx_s[e]);
+        /* (delta xs) dxr.m = delta (xs dxr.m): the same product, and |xs dxr.m| < 2^15 2^15 fits int32 (M15). */
+#if TM_DXR_S_1_31
+        const i32 dxr = sat32(mulshift_1_31(delta, xs * P->dxr_m[e], P->dxr_s[e]));
+#else
+        const i32 dxr = sat32(rshift_round(smull(delta, xs * P->dxr_m[e]), P->dxr_s[e]));
+#endif
 #endif
 #if TM_SCAN_OPT
-        const i64 ysum = scan_row(P->scan_el + e * TM_N, P->aq_max[e], delta, t_shift, dx, B, Cv, ssm[e]);
+        const i64 ysum = scan_row(P->A_q + e * TM_N, P->aq_max[e], delta, t_shift, dxr, ssm[e]);
 #else
         const int32_t *aq = P->A_q + e * TM_N;
         tm_state_t *hr = ssm[e];
-        i64 yacc = 0;
-        /* requantisation per element (e, n): state scale per element */
-        const int32_t *bm = P->ssm_bm + e * TM_N, *bs = P->ssm_bs + e * TM_N;
-        const int32_t *ym = P->y_m + e * TM_N, *ys = P->y_s + e * TM_N;
-        /* fully unrolled for d_state <= 16: constant offsets for B, C and the per-element constants */
-#pragma GCC unroll 16
+        i64 ysum = 0;
         for (int n = 0; n < TM_N; n++) {
+#if TM_KERNEL_REFERENCE
+            const i32 dA = exp2neg_q30(rshift_round((i64)delta * aq[n], t_shift));
+            const int16_t hn = state_store(dA, &hr[n], (i64)dxr * s_bccy[2 * n]);
+            ysum += (i64)hn * s_bccy[2 * n + 1];
+#else
             const i32 dA = exp2neg_q30(rshift_round(smull(delta, aq[n]), t_shift));
-#if TM_BS_1_31
-            const i64 in = mulshift_1_31(dx * (i32)B[n], bm[n], bs[n]);
-#else
-            const i64 in = mulshift32(dx * (i32)B[n], bm[n], bs[n]);
-#endif
-            const int16_t hn = state_store(dA, &hr[n], in);
-#if TM_Y_TERM_32 && TM_YS_33_62
-            /* every y shift >= 33 (codegen checked): the rounding shift reads only the high word */
-            {
-                const i32 q = (i32)(smull((i32)hn * (i32)Cv[n], ym[n]) >> 32) >> (ys[n] - 33);
-                yacc += (q >> 1) + (q & 1);
-            }
-#elif TM_Y_TERM_32
-            yacc += mulshift_small(smull((i32)hn * (i32)Cv[n], ym[n]), ys[n]);
-#else
-            yacc += mulshift32((i32)hn * (i32)Cv[n], ym[n], ys[n]);
+            const int16_t hn = state_store(dA, &hr[n], smull(dxr, s_bccy[2 * n]));
+            ysum += (i32)hn * s_bccy[2 * n + 1];              /* |h Cy| <= 2^30 */
 #endif
         }
-        const i64 ysum = yacc;
 #endif
-        /* 8. y = C h + D x, 9. gate with SiLU(z) */
-#if TM_D_S_HI && TM_SCAN_OPT && TM_YACC_32
-        /* codegen's TM_YACC_32 bound covers the row's y terms and the D term: the sum fits int32 */
-        const int16_t y = sat16_32((i32)ysum + mulshift_hi(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
-#elif TM_D_S_HI
-        const int16_t y = sat16(ysum + mulshift_hi(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
+        /* 8. y = C h + D x (one requantisation of the row's sum: |ysum| < N 2^30, M15), 9. gate with SiLU(z) */
+#if TM_Y_S_HI
+        /* |ysum y.m| < 2^53 and y.s >= 33: the high word of the product, then one rounding step (|yc| < 2^20) */
+        const i64 yc = y_requant_hi(ysum, P->y_m[e], P->y_s[e]);
 #else
-        const int16_t y = sat16(ysum + mulshift32(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
+        const i64 yc = mulshift(ysum, P->y_m[e], P->y_s[e]);
+#endif
+#if TM_D_S_HI
+        const int16_t y = sat16(yc + mulshift_hi(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
+#else
+        const int16_t y = sat16(yc + mulshift32(xs * (i32)P->D_w[e], P->D_m[e], P->D_s[e]));
 #endif
         TM_STEP_MARK(TM_STEP_GATE);
         const int16_t g = silu(s_xz[TM_E + e], P->silu_z_p, P->silu_z_o);

@@ -128,7 +128,7 @@ def test_pinned_instructions_per_tick_of_the_default_image(default_image):
     # arm-none-eabi-gcc 12.2.1 -O3 and unicorn 2. It changes when the generated C (firmware_sim.c_codegen,
     # c_runtime/tacmamba_step.c), the compiler version or flags, the quantizer's image, or the instruction
     # counting change: re-measure and re-pin deliberately, saying why in the commit. (The plain C reference kernel,
-    # -DTM_KERNEL_REFERENCE=1, ran 148122..149570 on the same ticks.)
+    # -DTM_KERNEL_REFERENCE=1, ran 133033..134344 on the same ticks.)
     from firmware_sim.mcu_profiles import get_profile
     from firmware_sim.tick_kernels import EmulatedTickKernel
 
@@ -136,4 +136,4 @@ def test_pinned_instructions_per_tick_of_the_default_image(default_image):
     kernel.reset()
     counts = [kernel.tick(int(x)).instructions for x in np.arange(8) * 4096]
     assert kernel.bit_exact is True
-    assert counts == [80011, 80162, 80167, 80182, 80207, 80210, 80204, 80213]
+    assert counts == [59144, 59295, 59300, 59315, 59340, 59343, 59337, 59346]

@@ -32,9 +32,9 @@ def test_marked_build_splits_every_tick_exactly_and_stays_bit_exact(default_imag
     gen = generate(default_image, tmp_path / "src", step_marks=True)
     build = build_target(gen.sources, gen.out_dir, tmp_path / "build", "cortex-m4")
     marks = read_step_marks(build.elf)
-    # fw_tick: revin + final norm; per layer: norm, in_proj, conv, x_proj/delta twice (x_proj, then per e), scan,
-    # gate, out_proj
-    assert len(marks) == 2 + 8 * int(default_image.config["n_layers"])
+    # fw_tick: revin + final norm; per layer: norm, in_proj, conv, x_proj/delta twice (x_proj, then per e), scan
+    # twice (Bc / Cy once per tick, then per e), gate, out_proj
+    assert len(marks) == 2 + 9 * int(default_image.config["n_layers"])
     assert set(marks.values()) == {int(s) for s in TickStep}
     emu = CortexMEmulator(build.binary, "cortex-m4", step_marks=marks)
     ref = Stream(ReferenceStep(default_image))
