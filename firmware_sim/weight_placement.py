@@ -94,13 +94,13 @@ def choose_placement(memory: MemoryMap, weight_table_bytes: int, runtime_ram_byt
                      sram_needed_bytes=needed, estimate=estimate)
 
 
-# The optimized kernel's tables against the image's sections (c_codegen): per SSM state element a 24-byte
-# tm_scan_el_t replaces the five int32 sections A.q, ssm.bm, ssm.bs, y.m, y.s (which the linker then drops);
-# per inner channel AQ_MAX (int32) and DT_BM (int64); the 1 KB exp2 slope table; the per-layer pointer table.
-_SCAN_EL_BYTES = 24 - 5 * 4
-_PER_CHANNEL_BYTES = 4 + 8
+# The optimized kernel's tables against the image's sections (c_codegen): per inner channel AQ_MAX (int32) and
+# DT_BM (int64, which replaces dt_proj.b: the linker drops that); on DSP cores the 2 KB exp2 pair table, which
+# replaces lut.exp2 (1028 B, dropped); the per-layer pointer table. No per-element table (spec_version 2).
+_SCAN_EL_BYTES = 0
+_PER_CHANNEL_BYTES = 4 + 8 - 8
 _LAYER_TABLE_BYTES = 168
-_EXP2_DIFF_BYTES = 1024
+_EXP2_DIFF_BYTES = 2048 - 1028
 
 
 def estimate_table_bytes(config: dict, image_weight_bytes: int) -> int:
