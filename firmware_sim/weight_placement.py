@@ -97,7 +97,6 @@ def choose_placement(memory: MemoryMap, weight_table_bytes: int, runtime_ram_byt
 # The optimized kernel's tables against the image's sections (c_codegen): per inner channel AQ_MAX (int32) and
 # DT_BM (int64, which replaces dt_proj.b: the linker drops that); on DSP cores the 2 KB exp2 pair table, which
 # replaces lut.exp2 (1028 B, dropped); the per-layer pointer table. No per-element table (spec_version 2).
-_SCAN_EL_BYTES = 0
 _PER_CHANNEL_BYTES = 4 + 8 - 8
 _LAYER_TABLE_BYTES = 168
 _EXP2_DIFF_BYTES = 2048 - 1028
@@ -107,9 +106,8 @@ def estimate_table_bytes(config: dict, image_weight_bytes: int) -> int:
     """Estimated `.tm_weights.*` bytes of the optimized kernel's build of an image (header `config`, integer_step
     flash_weight_bytes `image_weight_bytes`): within a few per cent of the linked size (the tests check it
     against builds). An estimate: used only when no Arm toolchain can link the image."""
-    L, E, N = int(config["n_layers"]), int(config["d_inner"]), int(config["d_state"])
-    derived = L * (E * N * _SCAN_EL_BYTES + E * _PER_CHANNEL_BYTES + _LAYER_TABLE_BYTES) + _EXP2_DIFF_BYTES
-    return int(image_weight_bytes + derived)
+    L, E = int(config["n_layers"]), int(config["d_inner"])
+    return int(image_weight_bytes + L * (E * _PER_CHANNEL_BYTES + _LAYER_TABLE_BYTES) + _EXP2_DIFF_BYTES)
 
 
 def estimate_runtime_ram_bytes(ram_state_bytes: int, n_in: int, n_out: int) -> int:
