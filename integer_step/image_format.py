@@ -48,7 +48,7 @@ from .limits import MAX_IMAGE_BYTES
 
 MAGIC = b"TACMFWIM"
 FORMAT_VERSION = 2
-# Version 1 images hold the per-element state requantisation of spec_version 1, which no kernel runs any more.
+# Earlier versions whose arithmetic this reader does not implement: refused with a hint to re-export.
 _OLD_VERSIONS = {1: "spec_version 1, one requantisation per SSM state element"}
 ENTRY_BYTES = 48
 NAME_BYTES = 24
