@@ -21,7 +21,7 @@ from tacbase.markdown_table import markdown_table
 from tactile_data.errors import TactileDataError
 from tactile_data.recording_folder import FOLDER_TABLE_HEADERS, folder_table_rows, load_folder
 from tactile_data.recordings import from_arrays, load_recording, save_recording
-from tactile_data.task_generators import MAX_EPISODE_TICKS, TASKS, GeneratorConfig, generate_episode
+from tactile_data.task_generators import BUTTON_PRESSES, MAX_EPISODE_TICKS, TASKS, GeneratorConfig, generate_episode
 
 from .eval_cli import add_recording_policies
 
@@ -56,6 +56,9 @@ def add_parser(subparsers) -> None:
     g.add_argument("--labelled", type=bounded_int(0, MAX_GENERATED_EPISODES, "--labelled"), default=None,
                    help="with --episodes: how many of them carry their labels (default: all); the rest are "
                         "written without label_* columns, as unlabelled recordings")
+    g.add_argument("--presses", choices=BUTTON_PRESSES, default="diverse",
+                   help="button press process: diverse (default; what `train --task button` trains on) or narrow "
+                        "(the earlier generator: tactile presses at 15-35 mm/s, one sensor)")
     g.add_argument("--format", choices=("npz", "csv"), default="npz", help="with --episodes: the files' format")
     g.add_argument("--overwrite", action="store_true", help="with --episodes: replace an earlier generated folder")
     add_quiet(g)
@@ -105,13 +108,17 @@ def check_folder(args, folder) -> list:
     return entries
 
 
+def _generator_config(args) -> GeneratorConfig:
+    return GeneratorConfig(task=args.task, length_ticks=args.ticks, button_presses=args.presses)
+
+
 def cmd_generate(args) -> int:
     if args.episodes is not None:
         return generate_folder(args)
     if args.labelled is not None:
         raise TactileDataError("--labelled says how many of --episodes N carry labels: it needs --episodes")
     refuse_output_onto_inputs([args.out], [])
-    ep = generate_episode(GeneratorConfig(task=args.task, length_ticks=args.ticks), np.random.default_rng(args.seed))
+    ep = generate_episode(_generator_config(args), np.random.default_rng(args.seed))
     save_recording(args.out, from_arrays(ep.force_N, ep.labels))
     n_ev = int(ep.labels["label_count"][-1])
     print(f"wrote {args.out}: task={args.task} ticks={args.ticks} events={n_ev}")
@@ -124,7 +131,7 @@ def generate_folder(args) -> int:
     n_lab = args.episodes if args.labelled is None else args.labelled
     if n_lab > args.episodes:
         raise TactileDataError(f"--labelled {n_lab}: more than the --episodes {args.episodes} generated")
-    gcfg = GeneratorConfig(task=args.task, length_ticks=args.ticks)
+    gcfg = _generator_config(args)
     total = args.episodes * args.ticks
     if total > MAX_GENERATED_TICKS:
         raise TactileDataError(f"--episodes {args.episodes} x --ticks {args.ticks} = {total} ticks: more than the "
@@ -134,12 +141,14 @@ def generate_folder(args) -> int:
     events = 0
     with staged_output_dir(args.out, GENERATE_COMMAND, overwrite=args.overwrite,
                            manifest_extra={"task": args.task, "ticks": args.ticks, "seed": args.seed,
-                                           "episodes": args.episodes, "labelled": n_lab}) as stage:
+                                           "episodes": args.episodes, "labelled": n_lab,
+                                           "presses": gcfg.button_presses}) as stage:
         for k in progress(range(args.episodes), desc="episodes", quiet=args.quiet):
             ep = generate_episode(gcfg, np.random.default_rng([args.seed, k]))
             labels = ep.labels if k < n_lab else {}
             events += int(ep.labels["label_count"][-1])
             save_recording(stage / f"episode_{k:06d}.{args.format}", from_arrays(ep.force_N, labels))
     print(f"wrote {args.out}: {args.episodes} episodes of {args.ticks} ticks ({n_lab} labelled, "
-          f"{args.episodes - n_lab} unlabelled), task={args.task} seed={args.seed}, {events} events in all")
+          f"{args.episodes - n_lab} unlabelled), task={args.task} presses={args.presses} seed={args.seed}, "
+          f"{events} events in all")
     return 0

@@ -41,7 +41,8 @@ def test_generate_writes_a_folder_of_labelled_and_unlabelled_episodes(folder, ca
     assert [f.name for f in files] == [f"episode_{k:06d}.npz" for k in range(6)]
     labelled = [("label_count" in np.load(f).files) for f in files]
     assert labelled == [True] * 3 + [False] * 3
-    assert read_manifest(folder)["command"] == "tacmamba data generate"
+    manifest = read_manifest(folder)
+    assert manifest["command"] == "tacmamba data generate" and manifest["presses"] == "diverse"
     # an earlier folder is replaced only with --overwrite
     assert main(["data", "generate", "--episodes", "2", "--ticks", "600", "--out", str(folder)]) == 3
     assert "--overwrite" in capsys.readouterr().err
@@ -178,3 +179,14 @@ def test_split_by_episode_is_seeded_and_keeps_a_labelled_recording(folder):
     assert a == split_by_episode(recs, 0.9, seed=1).describe()
     assert len(a["heldout"]) == 2 and len(a["train_labelled"]) == 1
     assert split_by_episode(recs, 0.0, seed=1).heldout == []
+
+
+def test_generate_presses_picks_the_press_process(tmp_path):
+    forces = {}
+    for presses in ("diverse", "narrow"):
+        out = tmp_path / presses
+        assert main(["data", "generate", "--episodes", "1", "--ticks", "3000", "--seed", "4", "--presses", presses,
+                     "--out", str(out), "--quiet"]) == 0
+        assert read_manifest(out)["presses"] == presses
+        forces[presses] = np.load(out / "episode_000000.npz")["force_N"]
+    assert not np.array_equal(forces["diverse"], forces["narrow"])
