@@ -159,8 +159,9 @@ against the numpy integer kernel.
 
 
 def write_project(image, board: BoardSpec, out_dir: Path, cfg: ProjectConfig | None = None,
-                  image_name: str = "tacmamba.fwimg") -> dict:
-    """Write the project tree for `image` into `out_dir` (which should be empty); returns project.json's dict."""
+                  image_name: str = "tacmamba.fwimg", weights: str = "auto") -> dict:
+    """Write the project tree for `image` into `out_dir` (which should be empty); returns project.json's dict.
+    `weights`: board.mk's WEIGHTS, "auto" from weight_placement's rule on estimated sizes, or "sram" / "flash"."""
     from .c_codegen import generate
     from .tick_kernels import wire_requant
 
@@ -177,7 +178,7 @@ def write_project(image, board: BoardSpec, out_dir: Path, cfg: ProjectConfig | N
     gen = generate(image, out / "kernel")
     wire = wire_requant(image)
     atomic_write_text(out / "include" / "board_config.h", _board_config_h(board, cfg, wire))
-    placement = _estimated_placement(image, board, gen)
+    placement = _estimated_placement(image, board, gen, weights)
     atomic_write_text(out / BOARD_MK, _board_mk(placement.weights_in, placement.reason() + " (sizes estimated)"))
     atomic_write_text(out / "README.md", _readme(board, cfg, image_name, placement.weights_in))
     info = {"board": board.name, "qemu_machine": board.qemu_machine, "image": image_name,
@@ -199,13 +200,13 @@ def _board_mk(weights: str, why: str) -> str:
             f"# {why}\nWEIGHTS ?= {weights}\n")
 
 
-def _estimated_placement(image, board: BoardSpec, gen):
+def _estimated_placement(image, board: BoardSpec, gen, weights: str = "auto"):
     """weight_placement's rule for the board on sizes estimated from the image (no build needed)."""
     from .weight_placement import choose_placement, estimate_runtime_ram_bytes, estimate_table_bytes
 
     tables = estimate_table_bytes(image.config, gen.flash_weight_bytes)
     runtime = estimate_runtime_ram_bytes(gen.ram_state_bytes, gen.n_in, gen.n_out) + BOARD_RAM_ESTIMATE_BYTES
-    return choose_placement(board.memory, tables, runtime, estimate=True)
+    return choose_placement(board.memory, tables, runtime, requested=weights, estimate=True)
 
 
 # The board's own .data + .bss besides the kernel's (UART rings, counters, frame buffers), for the estimate only;

@@ -93,7 +93,7 @@ def cmd_run(args) -> int:
     with staged_output_dir(out, RUN_COMMAND, overwrite=args.overwrite, inputs=inputs) as stage:
         fw = run_firmware(image, profile, xq, loop, emulate=emulate, check_reference=not args.no_check,
                           build_dir=(stage / "build") if args.keep_build else None, quiet=args.quiet,
-                          adc_codes=codes)
+                          adc_codes=codes, weights=args.weights)
         extra = {"input": force.description, "adc": {"bits": adc.bits, "min_N": adc.min_N, "max_N": adc.max_N,
                                                      "noise_lsb_rms": adc.noise_lsb_rms},
                  "overrun_policy": loop.overrun_policy, "image": str(args.image),
@@ -110,7 +110,7 @@ def cmd_run(args) -> int:
         print(f"{profile.name}: {timing['ticks']} ticks, {est}cycles/tick max {timing['cycles_per_tick']['max']} "
               f"({est}{timing['us_per_tick']['max']:.1f} us, {100 * timing['budget_utilization_max']:.2f} % of 10 ms), "
               f"overruns {timing['overruns']}, link {timing['link_bytes_per_s']:.0f} B/s, "
-              f"source {timing['instruction_source']}"
+              f"weights in {timing.get('weights_in', '?')}, source {timing['instruction_source']}"
               + (f", bit-exact vs numpy: {exact}" if exact is not None else ""))
         print(f"wrote {out / 'timing.json'}, {out / 'timeline.png'}, {out / 'states.npz'}, {out / 'states.tacwire'}")
     if exact is False:
@@ -226,11 +226,12 @@ def cmd_project(args) -> int:
     image = _read_image(args.image)
     cfg = ProjectConfig(baud=args.baud, adc=_adc_config(args))
     with staged_output_dir(out, "firmware_sim project", overwrite=args.overwrite, inputs=[args.image]) as stage:
-        info = write_project(image, board, stage, cfg, image_name=Path(args.image).name)
+        info = write_project(image, board, stage, cfg, image_name=Path(args.image).name, weights=args.weights)
         if args.build:
             from tacbase.atomic_output import atomic_write_json
 
-            info["sizes_bytes"] = build_project(stage, input_source=args.input_source, overrun=args.policy)
+            info["sizes_bytes"] = build_project(stage, input_source=args.input_source, overrun=args.policy,
+                                                weights=args.weights, board=board)
             info.update(input_source=args.input_source, overrun_policy=args.policy)
             atomic_write_json(stage / "project.json", info)
     if not args.quiet:
@@ -266,8 +267,9 @@ def cmd_hil(args) -> int:
     time_limit = args.time_limit if args.time_limit else 60.0 + 3.0 * force.ticks / 100.0
     cfg = ProjectConfig(baud=args.baud, adc=adc)
     with staged_output_dir(out, "firmware_sim hil", overwrite=args.overwrite, inputs=inputs) as stage:
-        write_project(image, board, stage / "project", cfg, image_name=Path(args.image).name)
-        sizes = build_project(stage / "project", input_source="replay", overrun=args.policy)
+        write_project(image, board, stage / "project", cfg, image_name=Path(args.image).name, weights=args.weights)
+        sizes = build_project(stage / "project", input_source="replay", overrun=args.policy, weights=args.weights,
+                              board=board)
         with QemuBoard(stage / "project" / "build" / "firmware.elf", board.qemu_machine) as qemu:
             hil = replay(qemu, codes, cfg.baud, time_limit)
         report = compare(hil, expected)
@@ -325,6 +327,15 @@ def _add_adc(p) -> None:
     p.add_argument("--seed", type=int, default=0)
 
 
+def _add_weights(p, what: str) -> None:
+    from .weight_placement import WEIGHTS_CHOICES
+
+    p.add_argument("--weights", default="auto", choices=WEIGHTS_CHOICES,
+                   help=f"where {what} keeps the weight tables: auto (SRAM, copied at reset, when tables + RAM + "
+                        "stack reserve fit 90 %% of the part's SRAM, else flash; firmware_sim/weight_placement.py), "
+                        "sram or flash (forced; flash pays the flash wait states every tick)")
+
+
 def _add_project(sub) -> None:
     from .board_project import BOARDS
 
@@ -339,6 +350,7 @@ def _add_project(sub) -> None:
     p.add_argument("--input-source", choices=("replay", "adc"), default="replay",
                    help="input of the --build: samples over the UART (replay) or the ADC (a real fingertip)")
     p.add_argument("--policy", default="skip", choices=POLICIES, help="overrun policy of the --build")
+    _add_weights(p, "the firmware (board.mk WEIGHTS)")
     _add_adc(p)
     add_quiet(p)
     p.set_defaults(func=cmd_project)
@@ -360,6 +372,7 @@ def _add_hil(sub) -> None:
                    help="hard limit on the QEMU run [s] (default 60 + 3 x the replay's real time)")
     h.add_argument("--baud", type=bounded_int(9600, 4_000_000, "--baud"), default=921600)
     h.add_argument("--policy", default="skip", choices=POLICIES, help="overrun policy built into the firmware")
+    _add_weights(h, "the firmware")
     _add_adc(h)
     add_quiet(h)
     h.set_defaults(func=cmd_hil)
@@ -390,6 +403,7 @@ def _add_run(sub) -> None:
     r.add_argument("--pty", help="also stream the frames through a tacwire pty at this link path")
     r.add_argument("--pty-fast", action="store_true", help="do not pace the pty stream at 100 Hz")
     r.add_argument("--keep-build", action="store_true", help="keep the generated C and binaries in DIR/build")
+    _add_weights(r, "the build (or, with --no-emulator, the estimate)")
     add_quiet(r)
     r.set_defaults(func=cmd_run)
 

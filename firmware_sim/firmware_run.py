@@ -54,21 +54,23 @@ def choose_emulator(requested: bool) -> bool:
 
 def run_firmware(image, profile: MCUProfile, xq: np.ndarray, loop: LoopConfig, *, emulate: bool,
                  check_reference: bool = True, build_dir: Path | None = None, quiet: bool = False,
-                 adc_codes: np.ndarray | None = None) -> FirmwareRun:
+                 adc_codes: np.ndarray | None = None, weights: str = "auto") -> FirmwareRun:
     """Run the loop over `xq` (T, C) int32 Q12 newtons (one row per tick) on `profile`; `adc_codes` (T, C) are
     the counts behind them, streamed as raw-sample frames when the loop's link asks for them.
 
     `emulate`: the generated C on the emulated core (needs the Arm toolchain and unicorn); `build_dir` keeps its
     sources and binaries (else a temporary directory). `check_reference` compares every emulated tick with the
-    numpy kernel.
+    numpy kernel. `weights`: the weight placement ("auto", "sram", "flash"; weight_placement), of the build or,
+    without the emulator, of the estimate.
     """
     from .tick_kernels import EmulatedTickKernel, ReferenceTickKernel
 
     if emulate:
         kernel = EmulatedTickKernel(image, profile, work_dir=build_dir, check_reference=check_reference,
-                                    step_marks=True, bound=loop.bound)
+                                    step_marks=True, bound=loop.bound, weights=weights)
     else:
-        kernel = ReferenceTickKernel(image, profile, native=None)     # the fastest host form of the same integers
+        # the fastest host form of the same integers
+        kernel = ReferenceTickKernel(image, profile, native=None, weights=weights)
     codes = xq if xq.shape[1] > 1 else xq[:, 0]
     bar = progress(total=len(codes), desc=f"firmware loop on {profile.name}", unit="tick", quiet=quiet)
     inner = kernel.tick

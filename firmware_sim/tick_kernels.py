@@ -67,7 +67,8 @@ class ReferenceTickKernel:
     native: False the numpy ReferenceStep; None the fastest available (NativeStep when a C compiler exists, else
     numpy with one note); True NativeStep or native_step.NativeStepUnavailable. All give the same integers."""
 
-    def __init__(self, image: FirmwareImage, profile: MCUProfile | None = None, native: bool | None = False):
+    def __init__(self, image: FirmwareImage, profile: MCUProfile | None = None, native: bool | None = False,
+                 weights: str = "auto"):
         from tacmamba.config import EncoderConfig
         from tacmamba.model_cost import step_cost
 
@@ -85,10 +86,11 @@ class ReferenceTickKernel:
         self.cycle_source = SOURCE_ESTIMATE
         wb = flash_weight_bytes(image)
         self.cycle_estimate = None if profile is None else estimate_kernel_cycles(profile.name, image.config, wb,
-                                                                                  self.ram_state_bytes)
-        # where a build would put the weights (estimated sizes): the bytes the tick reads from flash
+                                                                                  self.ram_state_bytes, weights)
+        # where a build would put the weights (estimated sizes, or `weights` forced): the bytes the tick reads
+        # from flash
         self.placement = None if profile is None else estimate_placement(profile.name, image.config, wb,
-                                                                         self.ram_state_bytes)
+                                                                         self.ram_state_bytes, weights)
         self.flash_weight_bytes = 0 if self.placement is not None and self.placement.weights_in == "sram" else wb
         self.boot_cycles = None
 

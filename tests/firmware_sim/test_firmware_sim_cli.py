@@ -243,3 +243,42 @@ def test_run_streams_raw_samples_beside_the_states(image_path, tmp_path):
     # a host that reads states only (revision 1 behaviour) still gets every state and ignores the samples
     states_only = FrameDecoder(synced_at_start=True)
     assert len(states_only.feed(wire)) == 30 and states_only.counters.ignored_frames == 30
+
+
+@pytest.mark.needs_arm
+def test_run_weights_flash_is_slower_and_bit_identical_to_auto(image_path, tmp_path):
+    runs = {}
+    for w in ("auto", "flash"):
+        out = tmp_path / w
+        assert main(["run", "--image", str(image_path), "--profile", "cortex-m4f-168", "--out", str(out),
+                     "--ticks", "40", "--quiet", "--weights", w]) == 0
+        runs[w] = (json.loads((out / "timing.json").read_text()), np.load(out / "states.npz")["features_q"])
+    (auto, f_auto), (flash, f_flash) = runs["auto"], runs["flash"]
+    # the default image fits the F405's SRAM, so auto places the tables there and copies them at reset
+    assert auto["weights_in"] == "sram" and auto["sram_weight_bytes"] > 0 and auto["boot_copy"]
+    assert flash["weights_in"] == "flash" and flash["sram_weight_bytes"] == 0
+    assert flash["weight_placement"]["requested"] == "flash"
+    assert flash["emulator"]["memory"]["weights_in"] == "flash"
+    # same kernel, same integers: only the wait states of the weight reads differ
+    assert flash["emulator"]["bit_exact_vs_reference"] is True and auto["emulator"]["bit_exact_vs_reference"] is True
+    assert np.array_equal(f_auto, f_flash)
+    assert flash["kernel_cycles_per_tick"]["max"] > auto["kernel_cycles_per_tick"]["max"]
+    assert flash["us_per_tick"]["max"] > auto["us_per_tick"]["max"]
+    assert flash["flash_weight_bytes"] > 0 and auto["flash_weight_bytes"] == 0
+
+
+def test_run_weights_flag_reaches_the_estimate_and_the_project(image_path, tmp_path, capsys):
+    t = {}
+    for w in ("sram", "flash"):
+        out = tmp_path / w
+        assert main(["run", "--image", str(image_path), "--profile", "cortex-m4f-168", "--no-emulator", "--quiet",
+                     "--ticks", "10", "--weights", w, "--out", str(out)]) == 0
+        t[w] = json.loads((out / "timing.json").read_text())
+        assert t[w]["weights_in"] == w and t[w]["instruction_source"] == "model"
+    assert t["flash"]["cycles_per_tick"]["max"] > t["sram"]["cycles_per_tick"]["max"]
+    proj = tmp_path / "proj"
+    assert main(["project", "--image", str(image_path), "--weights", "flash", "--quiet", "--out", str(proj)]) == 0
+    assert "WEIGHTS ?= flash" in (proj / "board.mk").read_text()
+    assert json.loads((proj / "project.json").read_text())["weights_in"] == "flash"
+    assert main(["run", "--image", str(image_path), "--weights", "rom", "--out", str(tmp_path / "x")]) == 2
+    assert "--weights" in capsys.readouterr().err
