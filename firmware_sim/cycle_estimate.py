@@ -13,9 +13,8 @@ sizes, so the band holds every measured size. Every figure from here is an estim
 Weight placement: the estimate follows the builds' rule (weight_placement.choose_placement, on the profile's
 SRAM with the table and runtime-RAM sizes estimated from the image): weights placed in SRAM pay no flash wait
 states, weights left in flash pay flash_ws_per_weight_byte per image weight byte, as in mcu_profiles.cycles_for.
-The coefficients were fitted on cycles that charged the wait states of every image weight byte (all builds read
-their weights from flash then), so while FIT_INCLUDES_FLASH_WS is True the estimate first takes that term out;
-a re-fit on wait-state-free kernel cycles (cycles_for with flash_weight_bytes=0) sets it False.
+The coefficients are fitted on wait-state-free kernel cycles (cycles_for with flash_weight_bytes=0), so the
+placement's wait states are the only flash term (FIT_INCLUDES_FLASH_WS False).
 """
 
 from __future__ import annotations
@@ -26,45 +25,40 @@ from .weight_placement import Placement, choose_placement, estimate_runtime_ram_
 
 SOURCE = "estimate"
 # profile -> bound -> [a per MAC, b per state element, c per (layer x d_model), d]; see the module docstring.
-# Measured 33.2 s, 6 ticks per size, sizes in reports/cycle_estimate_calibration.json (optimized kernel);
-# the fit's nominal estimate is within 10.2 % of every measured row of reports/firmware_budget.json
-# (budget_sweep_check).
+# Measured 52.5 s, 6 ticks per size, sizes in reports/cycle_estimate_calibration.json (optimized
+# kernel, spec_version 2), on kernel cycles without flash wait states; with its placement the estimate is within
+# 13.3 % of every emulated row of reports/firmware_budget.json (budget_sweep_check).
 COEFFICIENTS: dict[str, dict[str, list[float]]] = {
     "cortex-m4f-168": {
-        "nominal": [4.62087, 50.1392, 572.206, 7379.77],
-        "low": [3.26217, 36.0643, 421.723, 5156.83],
-        "high": [6.38769, 74.1169, 787.8, 11684.3],
+        "nominal": [4.05866, 15.8413, 566.443, 6652.75],
+        "low": [3.05999, 17.2602, 441.025, 5385.45],
+        "high": [4.82881, 19.4065, 670.032, 7580.85],
     },
     "cortex-m7-480": {
-        "nominal": [2.27638, 24.8461, 291.499, 3411.74],
-        "low": [1.30131, 14.6444, 166.879, 2100.2],
-        "high": [4.53129, 44.6796, 473.286, 6947.07],
+        "nominal": [2.26799, 8.37017, 283.232, 3703.63],
+        "low": [1.27243, 6.70429, 160.649, 2283.24],
+        "high": [4.36472, 13.6541, 479.675, 7050.74],
     },
     "esp32-s3-240": {
-        "nominal": [5.1655, 53.6393, 636.471, 7506.95],
-        "low": [2.64235, 29.2121, 341.595, 4177.03],
-        "high": [16.8858, 183.185, 2062.34, 26960.2],
+        "nominal": [4.87039, 19.0096, 679.732, 7983.31],
+        "low": [2.4786, 13.9807, 357.231, 4362.21],
+        "high": [14.4864, 58.2195, 2010.1, 22742.5],
     },
     "cortex-m0plus-64": {
-        "nominal": [11.8199, 240.231, 2127.44, 17880],
-        "low": [10.8077, 222.824, 1993.64, 14283.2],
-        "high": [12.0271, 247.772, 2398.1, 18263.4],
+        "nominal": [8.42839, 154.785, 2585.64, 11549.6],
+        "low": [8.42839, 154.785, 2585.64, 11549.6],
+        "high": [8.45787, 163.909, 2924.45, 11097.7],
     },
 }
-FIT_INCLUDES_FLASH_WS = True     # see the module docstring
-# The flash wait states per weight byte (mcu_profiles, {nominal, low, high}) in force when COEFFICIENTS were
-# fitted, which the fitted cycles therefore contain for every image weight byte.
-FIT_FLASH_WS_PER_WEIGHT_BYTE: dict[str, dict[str, float]] = {
-    "cortex-m4f-168": {"nominal": 5 / 16, "low": 0.0, "high": 5 / 4},
-    "cortex-m7-480": {"nominal": 0.0, "low": 0.0, "high": 0.1},
-    "esp32-s3-240": {"nominal": 0.0, "low": 0.0, "high": 0.5},
-    "cortex-m0plus-64": {"nominal": 2.0, "low": 1.0, "high": 2.0},
-}
+# The coefficients were fitted on wait-state-free kernel cycles (cycles_for with flash_weight_bytes=0): the
+# estimate adds the wait states of the weights its placement leaves in flash and takes nothing out.
+FIT_INCLUDES_FLASH_WS = False
+# each bound's largest relative residual on the calibration sizes, rounded up to 1e-4
 MAX_RELATIVE_RESIDUAL: dict[str, dict[str, float]] = {
-    "cortex-m4f-168": {"nominal": 0.0435, "low": 0.0471, "high": 0.0361},
-    "cortex-m7-480": {"nominal": 0.0515, "low": 0.0476, "high": 0.0540},
-    "esp32-s3-240": {"nominal": 0.0478, "low": 0.0471, "high": 0.0421},
-    "cortex-m0plus-64": {"nominal": 0.0209, "low": 0.0223, "high": 0.0179},
+    "cortex-m4f-168": {"nominal": 0.0791, "low": 0.0782, "high": 0.0729},
+    "cortex-m7-480": {"nominal": 0.078, "low": 0.0798, "high": 0.0813},
+    "esp32-s3-240": {"nominal": 0.0791, "low": 0.0782, "high": 0.0729},
+    "cortex-m0plus-64": {"nominal": 0.0162, "low": 0.0162, "high": 0.0085},
 }
 
 
@@ -95,27 +89,31 @@ def estimate_placement(profile_name: str, config: dict, image_weight_bytes: int,
 
 
 def estimate_kernel_cycles(profile_name: str, config: dict, image_weight_bytes: int, ram_state_bytes: int,
-                           weights: str = "auto") -> dict[str, float]:
+                           weights: str = "auto", coefficients: dict | None = None,
+                           max_relative_residual: dict | None = None) -> dict[str, float]:
     """Kernel cycles per tick {"nominal", "low", "high"} of an image with header `config` (its integer weights
     `image_weight_bytes` and state `ram_state_bytes`, bytes) on `profile_name`, with the weights where
     estimate_placement puts them (or `weights` "sram" / "flash"); low/high are the fitted bounds widened by their
-    largest calibration residual."""
-    if profile_name not in COEFFICIENTS:
+    largest calibration residual. `coefficients` / `max_relative_residual` ({bound: ...} of this profile, fitted on
+    wait-state-free cycles like the module's) replace the module's, to check a fresh calibration before it is
+    copied here."""
+    if profile_name not in COEFFICIENTS and coefficients is None:
         raise FirmwareSimError(f"no calibrated cycle estimate for profile {profile_name!r}; known: "
                                f"{sorted(COEFFICIENTS)} (run benchmarks/cycle_estimate_calibration.py)")
+    fresh = coefficients is not None
+    coeffs = coefficients if fresh else COEFFICIENTS[profile_name]
+    resid = max_relative_residual if fresh else MAX_RELATIVE_RESIDUAL[profile_name]
     profile = get_profile(profile_name)
     placement = estimate_placement(profile_name, config, image_weight_bytes, ram_state_bytes, weights)
     in_flash = image_weight_bytes if placement.weights_in == "flash" else 0
     x = [*features(config).values(), 1.0]
     out = {}
     for b in ("nominal", "low", "high"):
-        c = sum(w * v for w, v in zip(COEFFICIENTS[profile_name][b], x))
-        r = MAX_RELATIVE_RESIDUAL[profile_name][b]
+        c = sum(w * v for w, v in zip(coeffs[b], x))
+        r = resid[b]
         c = c * (1.0 - r) if b == "low" else c * (1.0 + r) if b == "high" else c
         # wait states are scaled like the instruction-mix cycles (mcu_profiles.cycles_for)
         scale = profile.core_scale.at(b) * profile.isa_factor.at(b)
-        if FIT_INCLUDES_FLASH_WS:
-            c -= image_weight_bytes * FIT_FLASH_WS_PER_WEIGHT_BYTE[profile_name][b] * scale
         out[b] = c + in_flash * profile.flash_ws_per_weight_byte.at(b) * scale
     if not all(v > 0 for v in out.values()):
         raise FirmwareSimError(f"cycle estimate for {profile_name} is not positive for config {config}")

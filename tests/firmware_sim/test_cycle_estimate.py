@@ -29,7 +29,7 @@ def test_fallback_rows_are_estimates_and_fit_only_on_their_high_bound(default_im
     for r in rows:
         assert r.fits == (r.cycles["high"] <= r.period_cycles)
     m0 = next(r for r in rows if r.profile == "cortex-m0plus-64")
-    # the default image on the M0+: ~6.8 ms estimated (emulated: 6.8 ms), inside the tick even at the high bound
+    # the default image on the M0+: ~5.1 ms estimated (emulated: 5.1 ms), inside the tick even at the high bound
     assert m0.fits and m0.cycles["nominal"] < m0.cycles["high"] <= m0.period_cycles
     text = table_markdown(rows)
     assert "estimate" in text and "| yes |" not in text
@@ -69,3 +69,21 @@ def test_estimate_follows_the_weight_placement(default_image):
     m4 = _est("cortex-m4f-168", default_image, weights="flash")["nominal"] - _est("cortex-m4f-168", default_image)[
         "nominal"]
     assert m4 == pytest.approx(wb * 5 / 16)
+
+
+def test_a_fresh_calibration_is_checked_through_the_same_estimate(default_image):
+    """benchmarks/cycle_estimate_calibration.py checks its fit with estimate_kernel_cycles(coefficients=...): given
+    the module's own coefficients it is the module's estimate, and doubling every coefficient doubles the
+    wait-state-free estimate."""
+    from firmware_sim.cycle_estimate import FIT_INCLUDES_FLASH_WS, MAX_RELATIVE_RESIDUAL
+
+    assert FIT_INCLUDES_FLASH_WS is False
+    for name in PROFILES:
+        base = _est(name, default_image)
+        same = _est(name, default_image, coefficients=COEFFICIENTS[name],
+                    max_relative_residual=MAX_RELATIVE_RESIDUAL[name])
+        assert same == pytest.approx(base)
+        double = _est(name, default_image, weights="sram",
+                      coefficients={b: [2 * v for v in c] for b, c in COEFFICIENTS[name].items()},
+                      max_relative_residual=MAX_RELATIVE_RESIDUAL[name])
+        assert double == pytest.approx({b: 2 * v for b, v in _est(name, default_image, weights="sram").items()})
