@@ -1,7 +1,7 @@
 """Readout accuracy of float vs quantized features: the accuracy drop the quantization costs.
 
 Protocol (the count evaluation of `tacmamba eval`): held-out episodes of the checkpoint's task from
-tactile_data's generator, L = 5000 ticks; at every 25th tick from tick 100 a readout predicts
+tactile_data's generator (for the button, the press process the checkpoint was trained on), L = 5000 ticks; at every 25th tick from tick 100 a readout predicts
 label_count (events so far, clipped to the readout's classes) from the encoder feature, and accuracy
 is the fraction of correct queries. The readout is the checkpoint's trained `tacmamba.readout.Readout`
 (module "readout", as `python -m tacmamba train` saves it) when present; otherwise a ridge-regularised
@@ -82,7 +82,9 @@ def accuracy_drop(encoder, int8_session, kernel, extra: dict, n_train: int = 8, 
     task = task if task in TASKS else "button"
     trained = trained_readout(encoder, extra)
     max_count = trained[1] - 1 if trained else MAX_COUNT
-    gcfg = GeneratorConfig(task=task, length_ticks=length)
+    # the press process the checkpoint was trained on (a checkpoint without one predates the choice: narrow)
+    presses = extra.get("train_config", {}).get("button_presses", "narrow") if trained else "diverse"
+    gcfg = GeneratorConfig(task=task, length_ticks=length, button_presses=presses)
     ch = encoder.config.n_channels
     q = _queries(length)
 
@@ -107,7 +109,7 @@ def accuracy_drop(encoder, int8_session, kernel, extra: dict, n_train: int = 8, 
     f_kernel = kernel.rollout(xte)[0][:, q].reshape(-1, encoder.feature_dim)
     acc = {name: float(np.mean(predict_fn(f) == y)) for name, f in
            (("float", f_float), ("int8_onnx", f_int8), ("integer_kernel", f_kernel))}
-    return {"task": task, "readout": kind, "protocol": f"label_count at every {QUERY_EVERY}th tick from tick "
+    return {"task": task, "button_presses": gcfg.button_presses, "readout": kind, "protocol": f"label_count at every {QUERY_EVERY}th tick from tick "
             f"{QUERY_START}, L={length}", "train_episodes": 0 if trained else n_train, "test_episodes": n_test,
             "queries": int(y.size), "accuracy_float": acc["float"], "accuracy_int8_onnx": acc["int8_onnx"],
             "accuracy_integer_kernel": acc["integer_kernel"],
