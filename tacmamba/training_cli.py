@@ -11,7 +11,7 @@ periodic checkpoint and a manifest marked incomplete.
 (``label_count``), a held-out split by episode over the labelled ones (``--val-fraction``); the last line is
 ``heldout_accuracy=<float>`` when held-out recordings exist. Without labelled recordings the run stops after
 Stage 1 (the checkpoint then has no readout). ``--init CKPT|default`` starts from a checkpoint's weights (``default``:
-the one shipped in :mod:`tacmamba.pretrained`).
+the one shipped in :mod:`tacmamba.pretrained`) and fine-tunes at ``FINETUNE_LR`` unless ``--lr`` says otherwise.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from .train_config import MAX_EPISODES, MAX_STEPS, MAX_WINDOW_TICKS
 COMMAND = "tacmamba train"
 RUN_FILES = ("encoder.ckpt", "train_log.json", "loss_curves.png")
 MAX_EVAL_EPISODES = 1000
+FINETUNE_LR = 1e-3          # Adam rate when --init gives the starting weights and --lr is not given
 
 
 def add_parser(subparsers) -> None:
@@ -66,7 +67,8 @@ def add_parser(subparsers) -> None:
     t.add_argument("--d-model", type=bounded_int(1, 4096, "--d-model"), default=None)
     t.add_argument("--n-layers", type=bounded_int(1, 64, "--n-layers"), default=None)
     t.add_argument("--d-state", type=bounded_int(1, 256, "--d-state"), default=None)
-    t.add_argument("--lr", type=bounded_float(0.0, 10.0, "--lr", lo_open=True), default=None)
+    t.add_argument("--lr", type=bounded_float(0.0, 10.0, "--lr", lo_open=True), default=None,
+                   help=f"Adam learning rate (default: the recipe's, or {FINETUNE_LR:g} with --init)")
     t.add_argument("--seed", type=bounded_int(0, 2**32 - 1, "--seed"), default=None)
     t.add_argument("--frozen-encoder", action="store_true", help="train only the readout on Stage-1 features")
     t.add_argument("--eval-episodes", type=bounded_int(1, MAX_EVAL_EPISODES, "--eval-episodes"), default=8,
@@ -154,7 +156,11 @@ def run_train(args) -> int:
             from .pretrained import load_init
             cfg, init = load_init(args.init, cfg, asked={"d_model": args.d_model, "n_layers": args.n_layers,
                                                          "d_state": args.d_state})
-            print(f"[train] starting from {init.path} ({', '.join(init.parts)})")
+            if args.lr is None:
+                # the from-scratch rate (1e-2) unlearns the pretrained counting on a few recordings
+                # (benchmarks/recording_training.py: 0.77 vs 0.86-0.91 held-out at FINETUNE_LR)
+                cfg = with_overrides(cfg, lr=FINETUNE_LR)
+            print(f"[train] starting from {init.path} ({', '.join(init.parts)}), lr {cfg.lr:g}")
     if args.data is not None:
         # every recording is validated before anything is trained or any earlier run is touched
         refuse_output_onto_inputs([out], [args.data])

@@ -8,6 +8,7 @@ import pytest
 
 from tacbase.atomic_output import read_manifest
 from tacmamba.cli import main
+from tacmamba.training_cli import FINETUNE_LR
 from tacmamba.recording_training import (
     TrainingRecording,
     contact_pieces,
@@ -130,6 +131,10 @@ def test_init_default_fine_tunes_and_another_shape_is_refused(folder, tmp_path, 
     assert "starting from" in capsys.readouterr().out
     log = json.loads((out / "train_log.json").read_text())
     assert log["init"].endswith("default.ckpt") and log["train_config"]["d_model"] == 16
+    assert log["train_config"]["lr"] == FINETUNE_LR            # a fine-tune's rate unless --lr says otherwise
+    assert main(["train", "--data", str(folder), "--out", str(tmp_path / "r3"), "--init", "default",
+                 "--lr", "0.02", *STEPS]) == 0
+    assert json.loads((tmp_path / "r3" / "train_log.json").read_text())["train_config"]["lr"] == 0.02
     assert main(["train", "--data", str(folder), "--out", str(tmp_path / "r2"), "--init", "default",
                  "--d-model", "8", *STEPS]) == 3
     err = capsys.readouterr().err
