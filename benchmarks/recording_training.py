@@ -15,11 +15,18 @@ held-out line. Variants, each one `python -m tacmamba train --data` run on the s
   initialised encoder on the labelled recordings alone), what Stage 1 buys;
 * ``readout_head_only_random_encoder``: ``--stage1-steps 0 --frozen-encoder`` (only the head learns, on a random
   encoder's features);
-* ``init_default``: ``--init default`` (the shipped pretrained checkpoint, then both stages on the folder).
+* ``init_default``: ``--init default`` (the shipped pretrained checkpoint, then both stages on the folder at the
+  fine-tune learning rate);
+* ``shipped_checkpoint_untrained``: the shipped checkpoint scored as it is (what the fine-tune adds).
+
+``--presses diverse`` (default) generates the recordings with the press process the shipped checkpoint was trained
+on, so for ``init_default`` they are in its training distribution; ``--presses narrow`` (the earlier generator) is
+another press process, closer to a user's fingertip that the pretraining never saw.
 
 Every command runs as its own process with OMP_NUM_THREADS=1 (one training job at a time); its wall and CPU time
 and the 1-minute load average before and after are recorded (a shared machine: other jobs ran beside it).
-Targets: stage1_then_readout >= 0.90 count accuracy on the test recordings, train wall <= 900 s; embed >= 50x real
+Targets: stage1_then_readout and init_default each >= 0.90 count accuracy on the test recordings, train wall <= 900 s;
+embed >= 50x real
 time. Exit 1 when a target is missed.
 """
 
@@ -40,13 +47,16 @@ sys.path.insert(0, str(ROOT))
 from tacbase.atomic_output import atomic_write_json, atomic_write_text  # noqa: E402
 from tacbase.markdown_table import markdown_table  # noqa: E402
 
+PRETRAINED_ONLY = "shipped_checkpoint_untrained"
 VARIANTS = {
     "stage1_then_readout": [],
     "readout_only_random_encoder": ["--stage1-steps", "0"],
     "init_default": ["--init", "default"],
     "readout_head_only_random_encoder": ["--stage1-steps", "0", "--frozen-encoder"],
+    PRETRAINED_ONLY: None,          # no training: the shipped checkpoint scored as it is
 }
 TARGET_ACCURACY = 0.90
+TARGET_VARIANTS = ("stage1_then_readout", "init_default")   # from scratch, and the recipe for a user with few labels
 TARGET_TRAIN_S = 900.0
 TARGET_EMBED_X = 50.0
 HELD_OUT_IN_FOLDER = 2
@@ -82,6 +92,9 @@ def main(argv=None) -> int:
     ap.add_argument("--labelled", type=int, default=8, help="labelled recordings the readout trains on")
     ap.add_argument("--test", type=int, default=16, help="labelled test recordings never trained on")
     ap.add_argument("--ticks", type=int, default=5000, help="ticks per recording (5000 = 50 s)")
+    ap.add_argument("--presses", choices=("diverse", "narrow"), default="diverse",
+                    help="press process of the generated recordings (`data generate --presses`): diverse, the one "
+                         "the shipped checkpoint was trained on, or narrow, another one")
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated subset of " + ", ".join(VARIANTS))
     ap.add_argument("--train-flags", default="", help="extra flags for every `train` run (a quick check of this "
                                                       "script, e.g. '--stage1-steps 2 --readout-steps 4'); the "
@@ -120,7 +133,8 @@ def _kept_results(args) -> tuple[dict, dict | None]:
     old = json.loads(path.read_text())
     f = old.get("folder", {})
     same = (f.get("unlabelled"), f.get("labelled_trained_on"), f.get("test_recordings"), f.get("ticks_per_recording"),
-            old.get("extra_train_flags")) == (args.unlabelled, args.labelled, args.test, args.ticks, args.train_flags)
+            old.get("extra_train_flags"), f.get("presses", "narrow")) == (
+        args.unlabelled, args.labelled, args.test, args.ticks, args.train_flags, args.presses)
     if not same:
         raise SystemExit(f"--keep-others: {path} was measured on other folder sizes or train flags")
     return ({k: dict(v, kept_from_earlier_run=True) for k, v in old.get("variants", {}).items()
@@ -132,25 +146,30 @@ def _bench(args, variants: list[str], work: Path, write) -> dict:
     n_lab = args.labelled + HELD_OUT_IN_FOLDER
     total = args.unlabelled + n_lab
     gen = [_run(["data", "generate", "--episodes", str(total), "--labelled", str(n_lab), "--ticks", str(args.ticks),
-                 "--seed", "1", "--out", str(train_dir), "--overwrite", "--quiet"]),
+                 "--seed", "1", "--presses", args.presses, "--out", str(train_dir), "--overwrite", "--quiet"]),
            _run(["data", "generate", "--episodes", str(args.test), "--ticks", str(args.ticks), "--seed", "2",
-                 "--out", str(test_dir), "--overwrite", "--quiet"])]
+                 "--presses", args.presses, "--out", str(test_dir), "--overwrite", "--quiet"])]
     val_fraction = HELD_OUT_IN_FOLDER / n_lab
     results, embed = _kept_results(args)
     for name in variants:
-        run_dir = work / f"run_{name}"
-        tr = _run(["train", "--data", str(train_dir), "--out", str(run_dir), "--overwrite", "--quiet",
-                   "--val-fraction", f"{val_fraction:.6g}", *args.train_flags.split(), *VARIANTS[name]])
-        ev = _run(["eval", "--checkpoint", str(run_dir / "encoder.ckpt"), "--data", str(test_dir), "--quiet"])
-        results[name] = {"train": {k: v for k, v in tr.items() if k != "stdout"},
-                         "train_stdout_tail": tr["stdout"][-4:],
-                         "heldout_accuracy_in_folder": _last_value(tr["stdout"], "heldout_accuracy"),
+        if VARIANTS[name] is None:
+            from tacmamba.pretrained import DEFAULT_CHECKPOINT
+            ck, tr = DEFAULT_CHECKPOINT, None
+        else:
+            ck = work / f"run_{name}" / "encoder.ckpt"
+            tr = _run(["train", "--data", str(train_dir), "--out", str(ck.parent), "--overwrite", "--quiet",
+                       "--val-fraction", f"{val_fraction:.6g}", *args.train_flags.split(), *VARIANTS[name]])
+        ev = _run(["eval", "--checkpoint", str(ck), "--data", str(test_dir), "--quiet"])
+        results[name] = {"train": {k: v for k, v in tr.items() if k != "stdout"} if tr else None,
+                         "train_stdout_tail": tr["stdout"][-4:] if tr else [],
+                         "heldout_accuracy_in_folder": _last_value(tr["stdout"], "heldout_accuracy") if tr else None,
                          "test_accuracy": _last_value(ev["stdout"], "accuracy"),
                          "test_per_recording": [ln for ln in ev["stdout"] if ln.startswith("[eval]")]}
         print(f"{name}: test accuracy {results[name]['test_accuracy']}, held-out (folder) "
-              f"{results[name]['heldout_accuracy_in_folder']}, train {tr['wall_s']:.0f} s wall", flush=True)
+              f"{results[name]['heldout_accuracy_in_folder']}, train {tr['wall_s'] if tr else 0:.0f} s wall",
+              flush=True)
         if name == "stage1_then_readout":
-            embed = _embed_speed(args, run_dir / "encoder.ckpt", test_dir, work / "embed")
+            embed = _embed_speed(args, ck, test_dir, work / "embed")
         write(_report(args, gen, results, embed, val_fraction, complete=False))
     report = _report(args, gen, results, embed, val_fraction, complete=True)
     write(report)
@@ -169,11 +188,12 @@ def _embed_speed(args, ck: Path, test_dir: Path, out: Path) -> dict:
 
 
 def _report(args, gen: list[dict], results: dict, embed: dict | None, val_fraction: float, complete: bool) -> dict:
-    main_run = results.get("stage1_then_readout")
     checks = {}
-    if main_run:
-        checks["test_accuracy_ge_0.90"] = (main_run["test_accuracy"] or 0.0) >= TARGET_ACCURACY
-        checks["train_wall_le_900_s"] = main_run["train"]["wall_s"] <= TARGET_TRAIN_S
+    for name in TARGET_VARIANTS:
+        run = results.get(name)
+        if run:
+            checks[f"{name}_test_accuracy_ge_0.90"] = (run["test_accuracy"] or 0.0) >= TARGET_ACCURACY
+            checks[f"{name}_train_wall_le_900_s"] = run["train"]["wall_s"] <= TARGET_TRAIN_S
     if embed:
         checks["embed_ge_50x_real_time"] = embed["real_time_factor_wall"] >= TARGET_EMBED_X
     return {
@@ -182,7 +202,8 @@ def _report(args, gen: list[dict], results: dict, embed: dict | None, val_fracti
         "folder": {"unlabelled": args.unlabelled, "labelled_trained_on": args.labelled,
                    "labelled_held_out_in_folder": HELD_OUT_IN_FOLDER, "val_fraction": val_fraction,
                    "ticks_per_recording": args.ticks, "seconds_per_recording": args.ticks / 100.0,
-                   "test_recordings": args.test, "generator_seeds": {"train": 1, "test": 2}},
+                   "test_recordings": args.test, "generator_seeds": {"train": 1, "test": 2},
+                   "presses": args.presses},
         "extra_train_flags": args.train_flags,
         "generate": [{k: v for k, v in g.items() if k != "stdout"} for g in gen],
         "complete": complete, "variants": results, "embed": embed, "checks": checks,
@@ -216,12 +237,14 @@ def _markdown(r: dict) -> str:
     f = r["folder"]
     rows = [[name, f"{v['test_accuracy']:.4f}" if v["test_accuracy"] is not None else "-",
              f"{v['heldout_accuracy_in_folder']:.4f}" if v["heldout_accuracy_in_folder"] is not None else "-",
-             f"{v['train']['wall_s']:.0f}", f"{v['train']['cpu_s']:.0f}",
-             f"{v['train']['load_avg_1min_before']:.1f} / {v['train']['load_avg_1min_after']:.1f}"]
+             *((f"{v['train']['wall_s']:.0f}", f"{v['train']['cpu_s']:.0f}",
+                f"{v['train']['load_avg_1min_before']:.1f} / {v['train']['load_avg_1min_after']:.1f}")
+               if v["train"] else ("-", "-", "-"))]
             for name, v in r["variants"].items()]
     text = "# train --data on recordings\n\n" + ("" if r["complete"] else "(partial: the run was still going)\n\n")
     text += (f"{f['unlabelled']} unlabelled + {f['labelled_trained_on']} labelled {f['seconds_per_recording']:.0f}-s "
-            f"recordings trained on ({f['labelled_held_out_in_folder']} more labelled ones in the folder are held out "
+            f"recordings of the `{f.get('presses', 'narrow')}` press process trained on "
+            f"({f['labelled_held_out_in_folder']} more labelled ones in the folder are held out "
             f"by `--val-fraction {f['val_fraction']:.3g}`); test: {f['test_recordings']} more labelled recordings no "
             "variant trained on (`tacmamba eval`, per-tick count accuracy over all ticks). One thread per process; "
             f"{r['machine']}.\n\n")
@@ -238,7 +261,8 @@ def _markdown(r: dict) -> str:
                  f"tacmamba/pretrained/default.ckpt sha256 {str(pv['default_checkpoint_sha256'])[:16]}.\n")
     text += "\nChecks: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in r["checks"].items()) + "\n"
     for name, v in r["variants"].items():
-        text += f"\n- `{name}`: `{v['train']['command']}`"
+        text += (f"\n- `{name}`: `{v['train']['command']}`" if v["train"] else
+                 f"\n- `{name}`: no training, `tacmamba eval --checkpoint tacmamba/pretrained/default.ckpt`")
     return text + "\n"
 
 

@@ -1,13 +1,13 @@
 """Readout accuracy of float vs quantized features: the accuracy drop the quantization costs.
 
 Protocol (the count evaluation of `tacmamba eval`): held-out episodes of the checkpoint's task from
-tactile_data's generator (for the button, the press process the checkpoint was trained on), L = 5000 ticks; at every 25th tick from tick 100 a readout predicts
-label_count (events so far, clipped to the readout's classes) from the encoder feature, and accuracy
-is the fraction of correct queries. The readout is the checkpoint's trained `tacmamba.readout.Readout`
-(module "readout", as `python -m tacmamba train` saves it) when present; otherwise a ridge-regularised
-linear one-vs-rest classifier fitted in closed form on float features of training episodes. The same
-readout is applied unchanged to the float features and to the quantized ones (int8 integer ONNX, integer
-kernel); drop = 100 * (acc_float - acc_quantized) points.
+tactile_data's generator (for the button, the press process the checkpoint was trained on), L = 5000 ticks; at
+every 25th tick from tick 100 a readout predicts label_count (events so far, clipped to the readout's classes)
+from the encoder feature, and accuracy is the fraction of correct queries. The readout is the checkpoint's
+trained `tacmamba.readout.Readout` (module "readout", as `python -m tacmamba train` saves it) when present;
+otherwise a ridge-regularised linear one-vs-rest classifier fitted in closed form on float features of training
+episodes. The same readout is applied unchanged to the float features and to the quantized ones (int8 integer
+ONNX, integer kernel); drop = 100 * (acc_float - acc_quantized) points.
 """
 
 from __future__ import annotations
@@ -109,7 +109,8 @@ def accuracy_drop(encoder, int8_session, kernel, extra: dict, n_train: int = 8, 
     f_kernel = kernel.rollout(xte)[0][:, q].reshape(-1, encoder.feature_dim)
     acc = {name: float(np.mean(predict_fn(f) == y)) for name, f in
            (("float", f_float), ("int8_onnx", f_int8), ("integer_kernel", f_kernel))}
-    return {"task": task, "button_presses": gcfg.button_presses, "readout": kind, "protocol": f"label_count at every {QUERY_EVERY}th tick from tick "
+    return {"task": task, "button_presses": gcfg.button_presses, "readout": kind,
+            "protocol": f"label_count at every {QUERY_EVERY}th tick from tick "
             f"{QUERY_START}, L={length}", "train_episodes": 0 if trained else n_train, "test_episodes": n_test,
             "queries": int(y.size), "accuracy_float": acc["float"], "accuracy_int8_onnx": acc["int8_onnx"],
             "accuracy_integer_kernel": acc["integer_kernel"],
