@@ -100,13 +100,16 @@ def main(argv=None) -> int:
         "numpy_integer_kernel": bench_kernel(read_image(d / "tacmamba.fwimg"), x, args.warmup, min(args.ticks, 500)),
     }
     base = res["torch_step"]["median_us"]
+    # the machine is shared: latencies carry its load, ratios within the run do not
+    load = os.getloadavg()[0]
+    spec_version = int(read_image(d / "tacmamba.fwimg").config["spec_version"])
     for v in res.values():
         v["speedup_vs_torch_step"] = base / v["median_us"]
     out = {"command": "python benchmarks/export_latency.py " + " ".join(argv if argv is not None else sys.argv[1:]),
            "config": enc.config.to_dict(), "ticks": args.ticks, "warmup": args.warmup, "threads": 1,
            "onnxruntime": ort.__version__, "torch": torch.__version__,
            "cpu": platform.processor() or platform.machine(),
-           "cpu_count": os.cpu_count(), "results": res,
+           "cpu_count": os.cpu_count(), "load_average_1min": load, "spec_version": spec_version, "results": res,
            "int8_vs_fp32_median_ratio": (res["onnxruntime_int8_integer"]["median_us"]
                                          / res["onnxruntime_fp32"]["median_us"]),
            "note": "step_int8.onnx computes the firmware's integer arithmetic as ~800 small int64 nodes (rounding "
@@ -120,7 +123,10 @@ def main(argv=None) -> int:
     for k, v in res.items():
         lines.append(f"| {k} | {v['median_us']:.1f} | {v['p99_us']:.1f} | {v['speedup_vs_torch_step']:.2f}x |")
     (od / "export_latency.md").write_text(f"Per-tick latency, 1 thread, batch 1, {args.ticks} ticks ({args.warmup} "
-                                          "warm-up), default encoder config.\n\n" + "\n".join(lines) + "\n")
+                                          f"warm-up), default encoder config, integer spec_version {spec_version}; "
+                                          f"shared 2-core machine, load average {load:.2f} (1 min) at the end of "
+                                          "the run: compare ratios, not absolute times, across runs.\n\n"
+                                          + "\n".join(lines) + "\n")
     print("\n".join(lines))
     if tmp:
         tmp.cleanup()
