@@ -137,14 +137,23 @@ def calibration_ranges(encoder: TacMambaEncoder, streams: np.ndarray, batch: int
     return ranges
 
 
-def tactile_streams(n: int, length: int, n_channels: int, seed: int, tasks=("button", "fries", "cloth")) -> np.ndarray:
+def trained_presses(extra: dict | None) -> str:
+    """The button press process a checkpoint was trained on (its train_config.button_presses); "narrow" for a
+    fresh encoder or a checkpoint from before the choice existed."""
+    tc = extra.get("train_config") if isinstance(extra, dict) else None
+    return tc.get("button_presses", "narrow") if isinstance(tc, dict) else "narrow"
+
+
+def tactile_streams(n: int, length: int, n_channels: int, seed: int, tasks=("button", "fries", "cloth"),
+                    button_presses: str = "narrow") -> np.ndarray:
     """n generated 100 Hz force streams (n, length, n_channels) cycling through `tasks` (channels = independent
-    episodes of the same task)."""
+    episodes of the same task); the button's presses from the `button_presses` process."""
     from tactile_data import GeneratorConfig, generate_batch
 
     out = np.zeros((n, length, n_channels), np.float32)
     for i in range(n):
         task = tasks[i % len(tasks)]
-        x, _ = generate_batch(GeneratorConfig(task=task, length_ticks=max(length, 500)), n_channels, seed + i)
+        gcfg = GeneratorConfig(task=task, length_ticks=max(length, 500), button_presses=button_presses)
+        x, _ = generate_batch(gcfg, n_channels, seed + i)
         out[i] = x[:, :length, 0].T
     return out

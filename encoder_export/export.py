@@ -22,7 +22,7 @@ from tacmamba.encoder import TacMambaEncoder
 from tacmamba.model_cost import step_cost
 
 from .c_header import write_c_header
-from .calibration import calibration_ranges, tactile_streams
+from .calibration import calibration_ranges, tactile_streams, trained_presses
 from .errors import ExportError
 from .firmware_profile import FirmwareProfile, check_config, state_bytes
 from .onnx_fp32 import export_fp32, op_types
@@ -105,10 +105,14 @@ def _export_into(out: Path, checkpoint, config, ticks, calib_streams, calib_tick
     check_config(cfg, profile)                    # before any work: a config the firmware cannot hold
 
     log(f"[1/6] calibrating on {calib_streams} generated tactile streams x {calib_ticks} ticks ({source})")
-    cal = tactile_streams(calib_streams, calib_ticks, cfg.n_channels, seed=1000 + seed)
+    # activations are calibrated on the press process the checkpoint was trained on: ranges from another one
+    # saturate or waste bits where the trained readout looks (a diverse-trained checkpoint calibrated on narrow
+    # presses lost 0.91 accuracy points, 0.19 on its own process; 32 test episodes)
+    presses = trained_presses(extra)
+    cal = tactile_streams(calib_streams, calib_ticks, cfg.n_channels, seed=1000 + seed, button_presses=presses)
     ranges = calibration_ranges(encoder, cal, batch=2)
     cal_info = {"source": "tactile_data task generators (button, fries, cloth)", "streams": calib_streams,
-                "ticks": calib_ticks, "seed": 1000 + seed}
+                "ticks": calib_ticks, "seed": 1000 + seed, "button_presses": presses}
 
     def quantize(bits: int):
         return quantize_encoder(encoder, ranges, profile=profile, calibration_info=cal_info, ssm_state_bits=bits)
@@ -128,7 +132,7 @@ def _export_into(out: Path, checkpoint, config, ticks, calib_streams, calib_tick
     m8 = export_integer(image, int8_path)
     mq = export_qdq(image, qdq_path)
 
-    test = tactile_streams(1, ticks, cfg.n_channels, seed=5000 + seed)[0]
+    test = tactile_streams(1, ticks, cfg.n_channels, seed=5000 + seed, button_presses=presses)[0]
     log(f"[4/6] fp32 parity: onnxruntime vs torch step over {ticks} ticks")
     p32, float_roll = fp32_parity(ort_session(fp32_path), encoder, test, progress)
     log(f"      max relative state error {p32['max_rel_state_err']:.3g}")

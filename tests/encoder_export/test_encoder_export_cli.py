@@ -141,11 +141,14 @@ def test_cli_checkpoint_accuracy_and_config_mismatch(tmp_path, capsys):
     enc = TacMambaEncoder(TINY).eval()
     ckpt = tmp_path / "enc.ckpt"
     head = Readout(enc.feature_dim, 6)                 # a (random) trained-readout stand-in, as training saves it
-    save_checkpoint(ckpt, enc, extra={"train_config": {"task": "button"}, "n_count": 6}, modules={"readout": head})
+    save_checkpoint(ckpt, enc, extra={"train_config": {"task": "button", "button_presses": "diverse"}, "n_count": 6},
+                    modules={"readout": head})
     out = tmp_path / "out"
     assert main(["--checkpoint", str(ckpt), "--out", str(out), "--eval-episodes", "2", "--eval-ticks", "800",
                  *SHORT]) == 0
     rep = json.loads((out / "export_report.json").read_text())
+    # calibrated and scored on the press process the checkpoint was trained on
+    assert rep["calibration"]["button_presses"] == rep["accuracy"]["button_presses"] == "diverse"
     assert isinstance(rep["accuracy_drop_points"], float)
     assert 0.0 <= rep["accuracy"]["accuracy_float"] <= 1.0
     assert rep["accuracy"]["readout"].startswith("trained readout")
