@@ -18,6 +18,7 @@ import torch
 from tacbase.progress import progress as progress_bar
 from tactile_data import TASKS, GeneratorConfig, generate_batch
 
+from .calibration import trained_presses
 from .parity import ort_rollout
 
 MAX_COUNT = 8
@@ -82,8 +83,8 @@ def accuracy_drop(encoder, int8_session, kernel, extra: dict, n_train: int = 8, 
     task = task if task in TASKS else "button"
     trained = trained_readout(encoder, extra)
     max_count = trained[1] - 1 if trained else MAX_COUNT
-    # the press process the checkpoint was trained on (a checkpoint without one predates the choice: narrow)
-    presses = extra.get("train_config", {}).get("button_presses", "narrow") if trained else "diverse"
+    # the press process the checkpoint's readout was trained on; a fitted readout can use the training default
+    presses = trained_presses(extra) if trained else "diverse"
     gcfg = GeneratorConfig(task=task, length_ticks=length, button_presses=presses)
     ch = encoder.config.n_channels
     q = _queries(length)
