@@ -147,7 +147,7 @@ def main() -> int:
         for p in PROFILES.values():
             m = meas[p.build_cpu]
             # wait-state free: the estimate adds the flash wait states of the weights its placement leaves in
-            # flash (cycle_estimate.FIT_INCLUDES_FLASH_WS False)
+            # flash
             row["kernel_cycles"][p.name] = {b: p.cycles_for(m.classes, m.taken_branches, 0, b)
                                             for b in ("nominal", "low", "high")}
         points.append(row)

@@ -14,7 +14,7 @@ Weight placement: the estimate follows the builds' rule (weight_placement.choose
 SRAM with the table and runtime-RAM sizes estimated from the image): weights placed in SRAM pay no flash wait
 states, weights left in flash pay flash_ws_per_weight_byte per image weight byte, as in mcu_profiles.cycles_for.
 The coefficients are fitted on wait-state-free kernel cycles (cycles_for with flash_weight_bytes=0), so the
-placement's wait states are the only flash term (FIT_INCLUDES_FLASH_WS False).
+placement's wait states are the only flash term.
 """
 
 from __future__ import annotations
@@ -50,9 +50,6 @@ COEFFICIENTS: dict[str, dict[str, list[float]]] = {
         "high": [8.45787, 163.909, 2924.45, 11097.7],
     },
 }
-# The coefficients were fitted on wait-state-free kernel cycles (cycles_for with flash_weight_bytes=0): the
-# estimate adds the wait states of the weights its placement leaves in flash and takes nothing out.
-FIT_INCLUDES_FLASH_WS = False
 # each bound's largest relative residual on the calibration sizes, rounded up to 1e-4
 MAX_RELATIVE_RESIDUAL: dict[str, dict[str, float]] = {
     "cortex-m4f-168": {"nominal": 0.0791, "low": 0.0782, "high": 0.0729},

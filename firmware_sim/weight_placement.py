@@ -97,7 +97,7 @@ def choose_placement(memory: MemoryMap, weight_table_bytes: int, runtime_ram_byt
 # The optimized kernel's tables against the image's sections (c_codegen): per inner channel AQ_MAX (int32) and
 # DT_BM (int64, which replaces dt_proj.b: the linker drops that); on DSP cores the 2 KB exp2 pair table, which
 # replaces lut.exp2 (1028 B, dropped); the per-layer pointer table. No per-element table (spec_version 2).
-_PER_CHANNEL_BYTES = 4 + 8 - 8
+_PER_CHANNEL_BYTES = 4            # AQ_MAX; DT_BM takes the place of dt_proj.b (8 B each)
 _LAYER_TABLE_BYTES = 168
 _EXP2_DIFF_BYTES = 2048 - 1028
 

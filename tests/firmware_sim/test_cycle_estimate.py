@@ -75,9 +75,8 @@ def test_a_fresh_calibration_is_checked_through_the_same_estimate(default_image)
     """benchmarks/cycle_estimate_calibration.py checks its fit with estimate_kernel_cycles(coefficients=...): given
     the module's own coefficients it is the module's estimate, and doubling every coefficient doubles the
     wait-state-free estimate."""
-    from firmware_sim.cycle_estimate import FIT_INCLUDES_FLASH_WS, MAX_RELATIVE_RESIDUAL
+    from firmware_sim.cycle_estimate import MAX_RELATIVE_RESIDUAL
 
-    assert FIT_INCLUDES_FLASH_WS is False
     for name in PROFILES:
         base = _est(name, default_image)
         same = _est(name, default_image, coefficients=COEFFICIENTS[name],
