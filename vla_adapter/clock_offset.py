@@ -2,12 +2,15 @@
 
 A frame stamped ``device_time_us`` on the device arrives at host time ``t_rx``; ``t_rx - device_time`` is the
 clock offset plus the transport delay of that frame. Delays vary but never go below the link's minimum, so the
-lower envelope of these differences is offset + minimum delay: the estimator keeps the minimum per window of
-frames and fits a line through the window minima (least squares), whose slope is the drift of the device clock
-against the host's [ppm] and whose value now is the offset [s]. What no one-way timestamp can tell apart is the
-constant minimum delay from the offset, so latencies measured with this offset are *excess* latencies over the
-fastest frame, not absolute ones; the in-process demo, whose device stamps with the host's own clock, measures
-absolute ones.
+lower envelope of these differences is offset + minimum delay: the estimator keeps the minimum per window of host
+time (a burst of frames queued while nobody read the port lands in one window, whose minimum is its freshest
+frame) and fits the line that lies below every window minimum and closest to them (the linear program of Moon,
+Skelly and Towsley, "Estimation and removal of clock skew from network delay measurements", 1999), whose slope
+is the drift of the device clock against the host's [ppm] and whose value now is the offset [s]. Unlike a least
+squares fit, a few windows of delayed frames only lie above that line instead of tilting it. What no one-way
+timestamp can tell apart is the constant minimum delay from the offset, so latencies measured with this offset
+are *excess* latencies over the fastest frame, not absolute ones; the in-process demo, whose device stamps with
+the host's own clock, measures absolute ones.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import collections
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linprog
 
 from vla_adapter.errors import VlaAdapterError
 
@@ -38,17 +42,17 @@ class ClockOffset:
 class ClockOffsetEstimator:
     """Feed ``add(device_time_us, host_rx_time_s)`` per frame; ``estimate()`` at any time.
 
-    window_frames: frames per lower-envelope window (100 = 1 s at 100 Hz); max_windows: windows kept for the
-    drift fit (a ring buffer: memory is fixed)."""
+    window_s: host time per lower-envelope window [s]; max_windows: windows kept for the drift fit (a ring
+    buffer: memory is fixed)."""
 
-    def __init__(self, window_frames: int = 100, max_windows: int = 600) -> None:
-        if not 2 <= window_frames <= 100_000 or not 2 <= max_windows <= 100_000:
-            raise VlaAdapterError(f"window_frames and max_windows must be in 2..100000, got {window_frames}, "
-                                  f"{max_windows}")
-        self.window_frames = window_frames
+    def __init__(self, window_s: float = 1.0, max_windows: int = 600) -> None:
+        if not 0.01 <= window_s <= 3600 or not 2 <= max_windows <= 100_000:
+            raise VlaAdapterError(f"window_s must be in [0.01, 3600] s and max_windows in 2..100000, got "
+                                  f"{window_s}, {max_windows}")
+        self.window_s = window_s
         self._minima: collections.deque[tuple[float, float]] = collections.deque(maxlen=max_windows)
         self._cur: tuple[float, float] | None = None  # (host time, host - device) of the current window's minimum
-        self._cur_n = 0
+        self._cur_start = 0.0  # host time of the current window's first frame [s]
         self.frames = 0
         self._last_device_us: int | None = None
 
@@ -57,19 +61,20 @@ class ClockOffsetEstimator:
         if self._last_device_us is not None and device_time_us < self._last_device_us:
             self.reset()  # the device rebooted (its clock restarted): earlier samples describe another clock
         self._last_device_us = device_time_us
-        diff = host_rx_time_s - device_time_us * 1e-6
-        if self._cur is None or diff < self._cur[1]:
-            self._cur = (host_rx_time_s, diff)
-        self._cur_n += 1
-        self.frames += 1
-        if self._cur_n >= self.window_frames:
+        if self._cur is not None and host_rx_time_s - self._cur_start >= self.window_s:
             self._minima.append(self._cur)
-            self._cur, self._cur_n = None, 0
+            self._cur = None
+        diff = host_rx_time_s - device_time_us * 1e-6
+        if self._cur is None:
+            self._cur, self._cur_start = (host_rx_time_s, diff), host_rx_time_s
+        elif diff < self._cur[1]:
+            self._cur = (host_rx_time_s, diff)
+        self.frames += 1
 
     def reset(self) -> None:
         """Forget every sample (a new device clock: reboot or reconnect)."""
         self._minima.clear()
-        self._cur, self._cur_n, self.frames, self._last_device_us = None, 0, 0, None
+        self._cur, self.frames, self._last_device_us = None, 0, None
 
     def estimate(self) -> ClockOffset | None:
         """The current estimate, or None before the first frame."""
@@ -79,8 +84,13 @@ class ClockOffsetEstimator:
         if len(self._minima) < 2:
             return ClockOffset(min(d for _, d in points), None, self.frames)
         t = np.array([p[0] for p in self._minima])
+        t = t - t[-1]
         d = np.array([p[1] for p in self._minima])
-        slope, intercept = np.polyfit(t - t[-1], d, 1)
-        # the envelope never sits above a window's true minimum: shift the line down onto the lowest one
-        intercept -= max(0.0, float(np.max(intercept + slope * (t - t[-1]) - d)))
-        return ClockOffset(float(intercept), float(slope * 1e6), self.frames)
+        d_ms = (d - d.min()) * 1e3  # milliseconds above the lowest minimum: well scaled for the solver
+        # line a + b t [ms] below every minimum, minimising the summed gap: max n a + b sum(t)
+        res = linprog([-len(t), -t.sum()], A_ub=np.column_stack([np.ones_like(t), t]), b_ub=d_ms,
+                      bounds=[(None, None), (None, None)], method="highs")
+        if res.status != 0:
+            return ClockOffset(float(d[-1]), None, self.frames)
+        a_ms, b_ms_per_s = res.x
+        return ClockOffset(float(d.min() + a_ms * 1e-3), float(b_ms_per_s * 1e3), self.frames)

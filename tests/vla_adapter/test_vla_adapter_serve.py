@@ -58,7 +58,7 @@ def test_a_port_held_by_another_program_is_a_named_error(device, capsys):
 
 def test_clock_offset_and_drift_from_one_way_timestamps():
     rng = np.random.default_rng(0)
-    est = ClockOffsetEstimator(window_frames=100)
+    est = ClockOffsetEstimator(window_s=1.0)
     offset_s, drift = 1234.5, 40e-6        # the device clock runs 40 ppm slow against the host's
     for k in range(6000):                  # 60 s at 100 Hz
         host_sample = 10.0 + k * 0.01
@@ -72,6 +72,18 @@ def test_clock_offset_and_drift_from_one_way_timestamps():
     assert e.offset_s == pytest.approx(expected, abs=3e-4)
     est.add(0, 99.0)                       # the device rebooted: its clock restarted
     assert est.estimate().frames == 1 and est.estimate().drift_ppm is None
+
+
+def test_a_backlog_burst_at_connect_does_not_tilt_the_clock_estimate():
+    """Frames queued while nobody read the port arrive in one burst: late, so above the envelope, not a drift."""
+    est = ClockOffsetEstimator(window_s=1.0)
+    for k in range(2000):                  # 20 s of frames delivered within 2 ms at host time 100 s
+        est.add(int((80.0 + k * 0.01) * 1e6), 100.0 + k * 1e-6)
+    for k in range(1000):                  # then live frames, 1 ms on the wire, same clock
+        est.add(int((100.01 + k * 0.01) * 1e6), 100.011 + k * 0.01)
+    e = est.estimate()
+    assert e.drift_ppm == pytest.approx(0.0, abs=1.0)
+    assert e.offset_s == pytest.approx(0.001, abs=1e-5)
 
 
 def test_a_broken_projector_file_is_named(device, tmp_path, capsys):
