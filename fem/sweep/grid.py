@@ -88,6 +88,8 @@ class Grid:
     def points(self, samples: int | None = None, seed: int = 0) -> list[dict]:
         """The points as ``{column: value}`` dicts, in a fixed order (product order, or the LHS draw order)."""
         if samples:
+            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+                raise GridError(f"--seed {seed!r}: expected a non-negative integer (the Latin-hypercube seed)")
             return _latin_hypercube(self.axes, samples, seed)
         self._refuse_ranges()
         return [dict(zip(self.columns, combo)) for combo in itertools.product(*(a.values for a in self.axes))]

@@ -88,6 +88,8 @@ def test_cli_bad_grid_or_out_exits_3_before_any_work(tmp_path, capsys):
     assert main(["sweep", "--grid", str(grid), "--out", str(tmp_path / "o"), "--ray", "auto"]) == 3
     assert "Dask" in capsys.readouterr().err
     assert main(["sweep", "--grid", str(grid), "--out", str(tmp_path / "o"), "--objective", "max:nope"]) == 3
+    assert main(["sweep", "--grid", str(grid), "--out", str(tmp_path / "o"), "--samples", "2", "--seed", "-5"]) == 3
+    assert "--seed -5: expected a non-negative integer" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 
