@@ -224,7 +224,11 @@ def _run_serve(args) -> int:
     s = run_serve(cfg, say=(lambda *a, **k: None) if args.quiet else print)
     c = s["link_counters"]
     print(f"{s['steps']} policy steps; link: {c['connects']} connects, {c['crc_errors']} CRC errors, "
-          f"{c['seq_gaps']} sequence gaps, {c['reconnects']} reconnects")
+          f"{c['seq_gaps']} sequence gaps, {c['reconnects']} reconnects, {c['disconnects']} disconnects"
+          + (f"; WARNING: {s['steps_without_state']} step(s) sent without a valid tactile state (mask False)"
+             if s["steps_without_state"] else "")
+          + ("; WARNING: the server does not declare this tactile token, so it had no effect"
+             if s["metadata_warnings"] else ""))
     return 0
 
 

@@ -120,17 +120,19 @@ def _health_line(step: int, link: SerialLink, client: TactilePolicyClient, round
     drift = f"{clock.drift_ppm:+.1f} ppm" if clock is not None and clock.drift_ppm is not None else "n/a"
     return (f"step {step}: state {'ok ' if r.valid else r.reason:5} seq {r.seq if r.seq is not None else -1:8d} "
             f"age {age} | link crc {c['crc_errors']} gaps {c['seq_gaps']} missing {c['frames_missing']} "
-            f"reconnects {c['reconnects']} | clock offset {clock.offset_s if clock else float('nan'):+.6f} s, "
+            f"reconnects {c['reconnects']} disconnects {c['disconnects']} | "
+            f"clock offset {clock.offset_s if clock else float('nan'):+.6f} s, "
             f"drift {drift}, excess latency {'n/a' if lat is None else f'{lat:.2f} ms'} | "
             f"policy {round_trip_ms:.1f} ms")
 
 
 def run_serve(cfg: ServeConfig, say: Callable[[str], None] = print) -> dict:
-    """Run until `cfg.steps` queries (or Ctrl-C); returns counts and the last clock estimate."""
+    """Run until `cfg.steps` queries (or Ctrl-C); returns counts (steps_without_state: queries sent with the
+    tactile mask False; metadata_warnings: the server did not declare this token) and the last clock estimate."""
     mailbox = StateMailbox(MailboxConfig(staleness_limit_s=cfg.staleness_limit_s))
     link = SerialLink(LinkConfig(port=cfg.port, baudrate=cfg.baudrate), mailbox).start()
     client = None
-    done = 0
+    done = invalid = 0
     try:
         state = _first_state(link, mailbox, cfg)
         projector, proj_desc = load_projector(cfg.projector, state.size, cfg.embed_width, cfg.seed)
@@ -145,6 +147,7 @@ def run_serve(cfg: ServeConfig, say: Callable[[str], None] = print) -> dict:
         while cfg.steps == 0 or done < cfg.steps:
             t0 = time.perf_counter()
             client.infer(obs)
+            invalid += not client.last_tactile.read.valid
             say(_health_line(done, link, client, (time.perf_counter() - t0) * 1e3))
             done += 1
             next_t += period
@@ -154,7 +157,8 @@ def run_serve(cfg: ServeConfig, say: Callable[[str], None] = print) -> dict:
             client.close()
         link.stop()
     clock = link.clock_offset()
-    return {"steps": done, "link_counters": link.counters(),
+    return {"steps": done, "link_counters": link.counters(), "steps_without_state": invalid,
+            "metadata_warnings": len(client.metadata_warnings) if client is not None else 0,
             "clock_offset_s": clock.offset_s if clock else None, "drift_ppm": clock.drift_ppm if clock else None}
 
 

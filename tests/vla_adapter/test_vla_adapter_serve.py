@@ -41,6 +41,29 @@ def test_serve_runs_the_token_path_and_prints_link_health(device, tmp_path, caps
     assert len(policy.seen) == 3 and policy.seen[0]["observation/tactile_token"].shape == (1, 64)
 
 
+def test_a_device_that_vanishes_is_counted_and_said(tmp_path, capsys):
+    port = tmp_path / "ttyACM0"
+    dev = PtyDevice(link_path=port)
+    loop = DeviceLoop(dev, RampSource(16)).start()
+
+    class UnplugOnSecondCall(TactileEchoPolicy):
+        def infer(self, obs):
+            if len(self.seen) == 1:  # the device goes away while the policy works on step 1
+                loop.stop()
+                dev.close()
+            return super().infer(obs)
+
+    try:
+        with PolicyServerStandIn(UnplugOnSecondCall(state_dim=16, token_width=64)) as server:
+            assert main(["serve", "--port", str(port), "--policy-host", "127.0.0.1", "--policy-port",
+                         str(server.port), "--policy-hz", "5", "--steps", "4", "--embed-width", "64"]) == 0
+    finally:
+        loop.stop()
+        dev.close()
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert "1 disconnects" in last and "WARNING: 2 step(s) sent without a valid tactile state" in last, last
+
+
 def test_serve_refuses_a_server_with_another_token_width(device, capsys):
     with PolicyServerStandIn(TactileEchoPolicy(state_dim=16, token_width=2048)) as server:
         assert main(["serve", "--port", device, "--policy-host", "127.0.0.1", "--policy-port", str(server.port),
