@@ -1,8 +1,8 @@
 """The host adapter's commands: the closed-loop demo, LeRobot export of simulated demos, tactile augmentation.
 
 ``python -m vla_adapter demo --out DIR`` (device -> pty -> host -> projector -> policy stand-in, with latencies),
-``python -m vla_adapter lerobot-export --task button --episodes N --out DIR`` and ``python -m vla_adapter
-lerobot-augment --dataset DS --recordings DIR --checkpoint CK --out DS2``.
+``python -m vla_adapter lerobot-export --task button --episodes N --out DIR [--format v3.0|v2.1]`` and
+``python -m vla_adapter lerobot-augment --dataset DS --recordings DIR --checkpoint CK --out DS2``.
 """
 
 from __future__ import annotations
@@ -79,7 +79,8 @@ def _run_demo(args) -> int:
 
 
 def _add_lerobot(sub) -> None:
-    p = sub.add_parser("lerobot-export", help="simulated expert demos -> LeRobot v3.0 dataset (read back with pyarrow)")
+    p = sub.add_parser("lerobot-export",
+                       help="simulated expert demos -> LeRobot v3.0 (or --format v2.1) dataset, read back with pyarrow")
     p.add_argument("--task", choices=TASKS, default="button")
     p.add_argument("--episodes", type=bounded_int(1, MAX_DEMOS, "--episodes"), default=20,
                    help="expert demonstrations to record (default 20)")
