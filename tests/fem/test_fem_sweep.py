@@ -123,6 +123,18 @@ def test_sweep_writes_the_contract_files_and_rows(small_sweep):
     assert (out / "sweep.csv").read_text().splitlines()[0].startswith("point_id,status,error,")
 
 
+def test_top_writes_the_cad_of_the_ranked_designs(small_sweep, tmp_path):
+    from fem.sweep.run import _write_top
+
+    _, out = small_sweep
+    ok = [r for r in store.read_rows(out).values() if r["status"] == "ok"]
+    (dest,) = _write_top(tmp_path, ok, 1)
+    assert dest.endswith(f"top/01_{ok[0]['point_id']}")
+    design = (tmp_path / "top" / f"01_{ok[0]['point_id']}" / "design.toml").read_text()
+    assert "pad_thickness_mm = 6.0" in design
+    assert (tmp_path / "top" / f"01_{ok[0]['point_id']}" / "contact_body.stl").stat().st_size > 0
+
+
 def test_rerun_skips_finished_points(small_sweep, capsys):
     grid, out = small_sweep
     before = {p.name: p.stat().st_mtime_ns for p in (out / "points").iterdir()}
