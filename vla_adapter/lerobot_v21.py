@@ -10,6 +10,10 @@ Layout written (``codebase_version`` "v2.1")::
                                                              mean, std, count, q01, q10, q50, q90, q99}}} per
                                                              line (LeRobot v2.1 aggregates the dataset stats
                                                              from these)
+    <root>/meta/stats.json                                   the same stats over the whole dataset, as in the
+                                                             v3.0 export (v2.1's reader recomputes them from
+                                                             episodes_stats.jsonl; v2.0 readers and tools that
+                                                             look for the file read this one)
     <root>/data/chunk-{c:03d}/episode_{e:06d}.parquet        one episode's frames; chunk c = e // chunks_size
 
 Frame columns, dtypes and the staged, manifest-guarded write are the v3.0 export's.
@@ -64,7 +68,8 @@ def export_lerobot_v21(root: str | os.PathLike, episodes: list[Episode], config:
     task_index = task_index_of(episodes)
     with staged_output_dir(root, EXPORT_COMMAND, overwrite=overwrite, inputs=inputs,
                            manifest_extra={"format": f"LeRobot {CODEBASE_VERSION_V21}"}) as stage:
-        ep_rows, stat_rows, first = [], [], 0
+        ep_rows, stat_rows, all_columns, first = [], [], [], 0
+        specs = {**feats, **DEFAULT_FEATURES}
         for ep_i, ep in enumerate(episodes):
             n = len(next(iter(ep.frames.values())))
             defaults = default_columns(n, ep_i, first, task_index[ep.task], cfg.fps)
@@ -72,8 +77,8 @@ def export_lerobot_v21(root: str | os.PathLike, episodes: list[Episode], config:
             path.parent.mkdir(parents=True, exist_ok=True)
             pq.write_table(frame_table(ep, defaults, feats), path)
             ep_rows.append({"episode_index": ep_i, "tasks": [ep.task], "length": n})
-            columns = {**{k: ep.frames[k] for k in feats}, **defaults}
-            specs = {**feats, **DEFAULT_FEATURES}
+            columns = {**{k: np.asarray(ep.frames[k]) for k in feats}, **defaults}
+            all_columns.append(columns)
             stat_rows.append({"episode_index": ep_i, "stats": {
                 k: column_stats(a, specs[k]) for k, a in columns.items()}})
             first += n
@@ -82,6 +87,8 @@ def export_lerobot_v21(root: str | os.PathLike, episodes: list[Episode], config:
         atomic_write_text(meta / "tasks.jsonl", _jsonl([{"task_index": i, "task": t} for t, i in task_index.items()]))
         atomic_write_text(meta / "episodes.jsonl", _jsonl(ep_rows))
         atomic_write_text(meta / "episodes_stats.jsonl", _jsonl(stat_rows))
+        atomic_write_json(meta / "stats.json", {
+            k: column_stats(np.concatenate([c[k] for c in all_columns]), specs[k]) for k in specs})
         atomic_write_json(meta / "info.json", {
             "codebase_version": CODEBASE_VERSION_V21,
             "robot_type": cfg.robot_type,

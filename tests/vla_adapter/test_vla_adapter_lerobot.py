@@ -8,6 +8,8 @@ import pytest
 
 from tacbase.atomic_output import OutputError
 from vla_adapter.lerobot_export import (
+    DEFAULT_FEATURES,
+    STAT_NAMES,
     Episode,
     ExportConfig,
     LeRobotExportError,
@@ -125,8 +127,6 @@ def test_reader_names_a_missing_column(tmp_path):
 
 
 def test_stats_hold_quantiles_for_every_numeric_feature(tmp_path):
-    from vla_adapter.lerobot_export import DEFAULT_FEATURES, STAT_NAMES
-
     eps = _episodes(3)
     root = export_lerobot_v3(tmp_path / "ds", eps, ExportConfig(fps=100))
     stats = json.loads((root / "meta/stats.json").read_text())
@@ -168,19 +168,22 @@ def test_camera_images_round_trip_with_channel_stats(tmp_path, layout):
     cat = np.concatenate([e.frames["observation.images.cam"] for e in eps])
     np.testing.assert_array_equal(back.frames["observation.images.cam"], cat)  # PNG: lossless
     if layout == "v2.1":  # per-episode stats with the quantiles (what LeRobot's v2.1 -> v3.0 converter averages)
-        from vla_adapter.lerobot_export import STAT_NAMES
-
         rows = [json.loads(line) for line in (tmp_path / "ds/meta/episodes_stats.jsonl").read_text().splitlines()]
         assert [r["episode_index"] for r in rows] == [0, 1]
         assert all(set(s) == set(STAT_NAMES) for r in rows for s in r["stats"].values())
         assert np.array(rows[0]["stats"]["observation.images.cam"]["q01"]).shape == (3, 1, 1)
         np.testing.assert_allclose(rows[1]["stats"]["action"]["q99"],
                                    np.quantile(eps[1].frames["action"], 0.99, axis=0), rtol=1e-9)
-    if layout == "v3.0":
-        stats = json.loads((tmp_path / "ds/meta/stats.json").read_text())["observation.images.cam"]
-        assert np.array(stats["mean"]).shape == (3, 1, 1) and np.array(stats["q99"]).shape == (3, 1, 1)
-        np.testing.assert_allclose(np.array(stats["mean"])[:, 0, 0], cat.reshape(-1, 3).mean(0) / 255, rtol=1e-9)
-        assert stats["count"] == [len(cat)]
+    # the dataset-level stats (the contract's meta/stats.json) in both layouts
+    stats = json.loads((tmp_path / "ds/meta/stats.json").read_text())
+    assert all(set(s) == set(STAT_NAMES) for s in stats.values()) and "index" in stats and "action" in stats
+    np.testing.assert_allclose(stats["action"]["q99"],
+                               np.quantile(np.concatenate([e.frames["action"] for e in eps]), 0.99, axis=0),
+                               rtol=1e-9)
+    stats = stats["observation.images.cam"]
+    assert np.array(stats["mean"]).shape == (3, 1, 1) and np.array(stats["q99"]).shape == (3, 1, 1)
+    np.testing.assert_allclose(np.array(stats["mean"])[:, 0, 0], cat.reshape(-1, 3).mean(0) / 255, rtol=1e-9)
+    assert stats["count"] == [len(cat)]
 
 
 def test_image_frames_must_be_uint8_rgb(tmp_path):
