@@ -198,7 +198,8 @@ def _scaling(n_points: int, workers: int, dask: str | None) -> dict:
         r = run_sweep(grid, Path(tmp) / "out", workers=workers, dask=dask, quiet=True)
         wall = time.perf_counter() - t0
     ok = sum(x["status"] == "ok" for x in r["rows"])
-    return {"points": len(r["rows"]), "ok": ok, "workers": workers, "engine": dask or "process pool",
+    engine = f"dask {dask}" if dask else "process pool"
+    return {"points": len(r["rows"]), "ok": ok, "workers": workers, "engine": engine,
             "wall_s": wall, "points_per_minute": 60.0 * len(r["rows"]) / wall, "load_average_before": load0,
             "load_average_after": os.getloadavg()}
 
