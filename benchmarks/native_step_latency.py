@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import sys
 import tempfile
 import time
@@ -104,7 +105,8 @@ def main(argv=None) -> int:
     from encoder_export.onnx_fp32 import export_fp32
     from encoder_export.onnx_integer import export_integer
     from encoder_export.quantize import quantize_encoder
-    from firmware_sim.native_step import NativeStep
+    from firmware_sim.cross_build import C_FLAGS
+    from firmware_sim.native_step import NativeStep, host_compiler, host_cpu_flags
     from integer_step import ReferenceStep, quantize_input, read_image
     from tacmamba import EncoderConfig, TacMambaEncoder
 
@@ -125,6 +127,7 @@ def main(argv=None) -> int:
     x = tactile_streams(1, args.ticks, int(image.config["n_channels"]), seed=42)[0].astype(np.float32)
     xq = quantize_input(x)
 
+    load_start = os.getloadavg()[0]
     t0 = time.perf_counter()
     native = NativeStep(image)
     first_use_s = time.perf_counter() - t0
@@ -142,18 +145,26 @@ def main(argv=None) -> int:
     base = res["native_step"]["median_us"]
     for v in res.values():
         v["median_vs_native_step"] = v["median_us"] / base
+    cpu_flags, cpu_key = host_cpu_flags(host_compiler())
+    march = re.search(r"^\s*-march=\s+(\S+)", cpu_key, re.M) if cpu_flags else None
     exact = bool(np.array_equal(feats["native"][:n_ref], feats["ref"]))
     cmd = " ".join(argv if argv is not None else sys.argv[1:])
     out = {"command": f"python benchmarks/native_step_latency.py {cmd}".strip(),
            "source": source, "config": dict(image.config), "ticks": args.ticks, "warmup": args.warmup, "threads": 1,
            "batch": 1, "native_first_use_s": first_use_s, "native_library": native.library.name,
            "native_bit_exact_vs_reference_ticks": n_ref if exact else 0, "native_bit_exact_vs_reference": exact,
-           "target_native_median_us": 20.0, "native_meets_target": base <= 20.0,
+           "native_build_flags": " ".join([*C_FLAGS, *cpu_flags]),
+           "native_cpu_target": march.group(1) if march else "portable",
+           "target_native_median_us": 20.0, "native_median_us": base, "native_meets_target": base <= 20.0,
+           "native_speedup": {k: res[k]["median_vs_native_step"] for k in ("packed_torch_step", "onnxruntime_integer",
+                                                                           "onnxruntime_fp32", "numpy_reference_step")
+                              if k in res},
            "onnxruntime": ort.__version__, "torch": torch.__version__, "numpy": np.__version__,
            "cpu": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
-           "load_average_1min": os.getloadavg()[0], "results": res,
+           "load_average_1min_start": load_start, "load_average_1min": os.getloadavg()[0], "results": res,
            "note": "wall-clock per call of one tick, batch 1, one thread, on a shared machine (load_average_1min); "
-                   "median_vs_native_step > 1 means slower than the native step. packed_torch_step uses the fresh "
+                   "median_vs_native_step > 1 means slower than the native step (native_speedup: the same ratios "
+                   "for the other step forms). packed_torch_step uses the fresh "
                    "default encoder (the same weights the default image quantizes) and is left out with "
                    "--export-dir"}
     path = Path(args.out)
@@ -163,7 +174,8 @@ def main(argv=None) -> int:
     atomic_write_json(path, out)
     for k, v in res.items():
         print(f"{k:22s} median {v['median_us']:9.1f} us  p99 {v['p99_us']:9.1f} us  x{v['median_vs_native_step']:.1f}")
-    print(f"native bit-exact vs numpy over {n_ref} ticks: {exact}; wrote {path}")
+    print(f"native bit-exact vs numpy over {n_ref} ticks: {exact}; load average {load_start:.2f} -> "
+          f"{out['load_average_1min']:.2f}; wrote {path}")
     tmp.cleanup()
     return 0 if exact else 1
 

@@ -4,8 +4,7 @@
  * library serves any number of streams.
  *
  * State block of `rows` = batch * TM_C rows (row = b * TM_C + c), each part starting at a multiple of 8 bytes:
- *   revin (rows, 4) int64 | conv (TM_L, rows, TM_E, TM_K - 1) int16 | ssm (TM_L, rows, TM_E, TM_N) tm_state_t
- * and, in the output block only, the feature (batch, FW_N_OUT) int16 after the ssm part. */
+ *   revin (rows, 4) int64 | conv (TM_L, rows, TM_E, TM_K - 1) int16 | ssm (TM_L, rows, TM_E, TM_N) tm_state_t */
 #include <string.h>
 
 #include "tacmamba_step.c"
@@ -14,14 +13,13 @@
 #define TM_X_MIN (-(INT64_C(1) << 20))       /* Q12 input range: 21 bits (integer_step.kernel.INPUT_BITS) */
 #define TM_X_MAX ((INT64_C(1) << 20) - 1)
 
-/* x (batch, TM_C) int64 Q12 N. state_in and state_out may be the same block. Returns 0, or 1 + the index of the
- * first input sample outside the 21-bit range (nothing is computed then). */
-int64_t tm_host_step(int32_t batch, const int64_t *x, const uint8_t *state_in, uint8_t *state_out) {
+/* x (batch, TM_C) int64 Q12 N -> feat (batch, FW_N_OUT) int16. state_in and state_out may be the same block.
+ * Returns 0, or 1 + the index of the first input sample outside the 21-bit range (nothing is computed then). */
+int64_t tm_host_step(int32_t batch, const int64_t *x, const uint8_t *state_in, uint8_t *state_out, int16_t *feat) {
     const size_t rows = (size_t)batch * TM_C;
     const size_t conv_row = (size_t)TM_E * (TM_K - 1), ssm_row = (size_t)TM_E * TM_N;
     const size_t off_conv = TM_ALIGN8(rows * 4 * sizeof(int64_t));
     const size_t off_ssm = off_conv + TM_ALIGN8((size_t)TM_L * rows * conv_row * sizeof(int16_t));
-    const size_t off_out = off_ssm + TM_ALIGN8((size_t)TM_L * rows * ssm_row * sizeof(tm_state_t));
     for (size_t i = 0; i < rows; i++)
         if (x[i] < TM_X_MIN || x[i] > TM_X_MAX) return 1 + (int64_t)i;
     for (int32_t b = 0; b < batch; b++) {
@@ -51,7 +49,7 @@ int64_t tm_host_step(int32_t batch, const int64_t *x, const uint8_t *state_in, u
                        ssm_row * sizeof(tm_state_t));
             }
         }
-        memcpy(state_out + off_out + (size_t)b * sizeof fw_out, fw_out, sizeof fw_out);
+        memcpy(feat + (size_t)b * FW_N_OUT, fw_out, sizeof fw_out);
     }
     return 0;
 }

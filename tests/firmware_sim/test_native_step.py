@@ -65,6 +65,60 @@ def test_same_call_shape_state_untouched_batch_and_foreign_state(default_image, 
 
 
 @needs_cc
+def test_returned_states_are_integer_states_that_read_write_copy_and_branch(default_image, cache):
+    import copy
+    import pickle
+
+    from firmware_sim.native_step import NativeStep
+    from integer_step import IntegerState
+
+    native, ref = NativeStep(default_image), ReferenceStep(default_image)
+    xq = quantize_input(np.array([[0.4], [2.5], [-0.7], [1.1], [0.0], [3.3]]))
+    sn, sr = native.init_state(1), ref.init_state(1)
+    for t in range(4):
+        _, sn = native.step(xq[t:t + 1], sn)
+        _, sr = ref.step(xq[t:t + 1], sr)
+    assert isinstance(sn, IntegerState) and sn.revin.shape == (native.C, 4) and len(sn.conv) == native.n_layers
+    assert np.array_equal(sn.revin, sr.revin) and all(np.array_equal(a, b) for a, b in
+                                                      zip(sn.conv + sn.ssm, sr.conv + sr.ssm))
+    # an older state steps again (branching) with the same integers
+    f1, _ = native.step(xq[4:5], sn)
+    f2, _ = native.step(xq[5:6], sn)
+    assert np.array_equal(f1, ref.step(xq[4:5], sr)[0]) and np.array_equal(f2, ref.step(xq[5:6], sr)[0])
+    # copies are plain, independent IntegerStates
+    for c in (sn.copy(), pickle.loads(pickle.dumps(sn)), copy.deepcopy(sn)):
+        assert type(c) is IntegerState and np.array_equal(c.ssm[1], sn.ssm[1]) and c.ssm[1] is not sn.ssm[1]
+    # writes into the arrays and assigned arrays are what the next step reads
+    sn.ssm[0][:] = 7
+    sr.ssm[0][:] = 7
+    sn.conv[1] = np.full_like(sr.conv[1], -3)
+    sr.conv[1] = np.full_like(sr.conv[1], -3)
+    sn.revin = sr.revin.copy()
+    fn, sn2 = native.step(xq[4:5], sn)
+    fr, sr2 = ref.step(xq[4:5], sr)
+    assert np.array_equal(fn, fr) and all(np.array_equal(a, b) for a, b in zip(sn2.ssm + sn2.conv, sr2.ssm + sr2.conv))
+    assert np.all(sn.ssm[0] == 7) and np.all(sn.conv[1] == -3)          # the given state untouched
+    with pytest.raises(KernelInputError, match="state does not match"):
+        native.step(xq[:1], IntegerState(np.zeros((1, 3), np.int64), sr.conv, sr.ssm))
+
+
+@needs_cc
+def test_host_cpu_build_is_keyed_and_the_portable_build_gives_the_same_integers(default_image, cache, monkeypatch):
+    from firmware_sim import native_step
+
+    tuned = native_step.NativeStep(default_image)
+    monkeypatch.setattr(native_step, "host_cpu_flags", lambda cc: ((), "portable"))
+    portable = native_step.NativeStep(default_image)
+    assert portable.library != tuned.library
+    xq = quantize_input(generate_batch(GeneratorConfig(task="button", length_ticks=500), 1, 3)[0][0])
+    sa, sb = tuned.init_state(1), portable.init_state(1)
+    for t in range(xq.shape[0]):
+        fa, sa = tuned.step(xq[t:t + 1], sa)
+        fb, sb = portable.step(xq[t:t + 1], sb)
+        assert np.array_equal(fa, fb)
+
+
+@needs_cc
 def test_library_is_cached_by_image_and_source(default_image, tiny_image, cache):
     from firmware_sim.native_step import NativeStep
 
