@@ -1,7 +1,7 @@
 """The three runnable forms of the integer step behind one interface (firmware_loop.TickKernel).
 
 * ReferenceTickKernel: the numpy specification (integer_step.ReferenceStep), or with native=None/True the same
-  integers from the generated C on the host (native_step.NativeStep, bit-exact, ~50x faster); cycles from
+  integers from the generated C on the host (native_step.NativeStep, bit-exact, about 100x faster); cycles from
   `cycle_estimate` (fitted on emulator measurements of this kernel: an estimate, labelled so).
 * HostCTickKernel: the generated C compiled with the host gcc, called through ctypes (fast, always there).
 * EmulatedTickKernel: the generated C cross-compiled for the profile's core and run on the emulated
