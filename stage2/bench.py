@@ -28,7 +28,7 @@ import torch
 from sim_tasks import TASKS, make_task, record_expert_demos
 from sim_tasks.expert_demos import segmentation_f1
 from stage2.config import TRAINED_VARIANTS, VARIANTS, BenchConfig
-from stage2.evaluation import Rollouts, evaluate
+from stage2.evaluation import ENCODER_STEP, Rollouts, evaluate
 from stage2.markdown_report import render_markdown
 from stage2.plot import plot_report
 from stage2.report import REPORT_NAME, load_earlier_report, merge_rows
@@ -150,6 +150,7 @@ def run_bench(cfg: BenchConfig, out_dir: Path, *, overwrite: bool = False, quiet
         "config": {**cfg.__dict__, "train_steps": list(cfg.train_steps)},
         "wall_s": wall,
         "encoder_wall_s": t_enc,
+        "encoder_step": ENCODER_STEP,
         "loadavg_start": list(load_start),
         "loadavg_end": list(os.getloadavg()),
         "timing_note": "wall-clock on a shared 2-core machine (other jobs running; load averages beside), "

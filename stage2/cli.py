@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from sim_tasks import MAX_DEMOS, TASKS
@@ -82,6 +83,10 @@ def _run_bench(args) -> int:
                       phases=args.phases, encoder=args.encoder, encoder_demos=args.encoder_demos,
                       encoder_stage1_steps=args.encoder_stage1_steps,
                       encoder_readout_steps=args.encoder_readout_steps)
+    if not args.quiet:
+        from stage2.evaluation import ENCODER_STEP
+
+        print(f"[stage2] encoder rollouts: {ENCODER_STEP}", file=sys.stderr)
     report = run_bench(cfg, Path(args.out), overwrite=args.overwrite, quiet=args.quiet)
     if not args.quiet:
         for r in report["results"]:
