@@ -46,7 +46,8 @@ def evaluate(task, policy, source: str, encoder, n_positions: int, n_trials: int
     """Closed-loop rollouts of `policy` whose z_tac token is filled from `source`: "encoder" (the frozen encoder
     steps once per force tick through ENCODER_STEP, O(1) per tick as on the device, and the policy reads its latest
     h_t at each decision), "true_state" (the simulator's ground truth), "none" (vision only).
-    ``source="expert"`` runs the scripted expert instead of `policy`. Each decision's action chunk runs ``ticks_per_step`` ticks."""
+    ``source="expert"`` runs the scripted expert instead of `policy`. Each decision's action chunk runs
+    ``ticks_per_step`` ticks."""
     vis, prop = task.reset(*eval_seeds(n_positions, n_trials, seed))
     B = n_positions * n_trials
     if source == "encoder":
