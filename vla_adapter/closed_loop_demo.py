@@ -105,7 +105,8 @@ def device_source(cfg: DemoConfig):
                 f"{f' frac_bits={f0.frac_bits}' if f0.dtype.name == 'INT16' else ''}, replayed bit-exact")
         return source, source.feature_dim, desc
     encoder, desc = load_frozen_encoder(cfg.checkpoint, cfg.seed)
-    return EncoderStepSource(encoder, _button_force(cfg.seed, _force_ticks(cfg))), encoder.feature_dim, desc
+    source = EncoderStepSource(encoder, _button_force(cfg.seed, _force_ticks(cfg)))
+    return source, encoder.feature_dim, f"{desc}, stepped by the {source.step_name}"
 
 
 def _force_ticks(cfg: DemoConfig) -> int:

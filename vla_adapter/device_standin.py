@@ -1,9 +1,9 @@
 """The device side of the host demo: a 100 Hz loop that asks a frame source for one state per tick and writes
 it as a tacwire frame into a ``tacwire.pty_device.PtyDevice``.
 
-Sources: ``EncoderStepSource`` takes one force sample and steps the TacMamba encoder once (O(1),
-``TacMambaEncoder.step``, float16 payload); ``WireReplaySource`` replays what ``firmware_sim run`` recorded,
-bit-exact; ``RampSource`` is a torch-free pattern for tests. Any object with
+Sources: ``EncoderStepSource`` takes one force sample and steps the TacMamba encoder once (O(1), through
+``tacmamba.packed_step.PackedStep``, the fastest float step, float16 payload); ``WireReplaySource`` replays what
+``firmware_sim run`` recorded, bit-exact; ``RampSource`` is a torch-free pattern for tests. Any object with
 ``next_frame(seq, device_time_us) -> StateFrame`` can drive the loop. The device clock
 is ``time.monotonic()`` in microseconds, shared with the host in this single-process demo, which is
 what makes the sample -> token latency measurable end to end.
@@ -18,6 +18,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from tacmamba.packed_step import PackedStep
 from tacwire import StateFrame
 from tacwire.pty_device import PtyDevice
 from vla_adapter.errors import VlaAdapterError
@@ -28,13 +29,16 @@ class FrameSource(Protocol):
 
 
 class EncoderStepSource:
-    """Replays a force trace [N] through the encoder's step function, one sample per tick."""
+    """Replays a force trace [N] through the encoder's packed step, one sample per tick."""
+
+    step_name = "packed float step (tacmamba.packed_step.PackedStep)"
 
     def __init__(self, encoder: torch.nn.Module, force_N: np.ndarray, encoder_generation: int = 0) -> None:
         force = np.asarray(force_N, np.float32)
         if force.ndim != 1 or force.size == 0 or not np.isfinite(force).all():
             raise VlaAdapterError(f"force_N must be a finite 1-D trace, got shape {force.shape}")
         self.encoder = encoder.eval()
+        self.step = PackedStep(self.encoder)
         self.force = force
         self.encoder_generation = encoder_generation
         self.state = encoder.init_state(1)
@@ -50,7 +54,7 @@ class EncoderStepSource:
         x = torch.tensor([[self.force[seq % self.force.size]]])
         t0 = time.perf_counter()
         with torch.no_grad():
-            feat, self.state = self.encoder.step(x, self.state)
+            feat, self.state = self.step(x, self.state)
         self.step_s.append(time.perf_counter() - t0)
         return StateFrame.from_float(seq % (1 << 32), device_time_us, self.encoder_generation,
                                      feat[0].numpy(), dtype="float16")
