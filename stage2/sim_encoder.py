@@ -6,7 +6,10 @@ head is far from perfect there) although the information is in h_t; 1-2 % errors
 episode. So the simulator's demonstrations are the encoder's training data here (rather than the data generator
 made to match the simulator): Stage 1 (Ternary Temporal Discrimination on the force-only segmentation, no labels)
 and the readout (count + contact phase at every tick, the simulator's ground-truth labels) run through
-``tacmamba.training.train`` on pools built from those streams.
+``tacmamba.training.train`` on pools built from those streams, without the training augmentation: the encoder
+is trained and scored on the simulator's own streams, and the augmentation's time stretch and low-pass change
+the very cues that separate the events (a fry slipping out in 1-2 ticks vs released over 3-5; the ticks from a
+click's snap-through to its valley).
 
 Scores on held-out demonstrations (other seeds): the readout's count-head accuracy at every tick and at the
 policy's decision ticks, and a probe (a small MLP trained on h at the training demonstrations' decisions, tested
@@ -74,18 +77,29 @@ def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int,
     demos = record_expert_demos(task, n_demos, seed + 100)
     short, long = sim_pools(demos, seed)
     L = long.force.shape[1]
-    cfg = TrainConfig(task=task.name, window_ticks=max(500, L), short_window_ticks=max(500, short.force.shape[1]),
-                      n_short_episodes=len(short), n_train_episodes=len(long),
-                      stage1_steps=stage1_steps, stage2_steps=readout_steps,
-                      short_steps=int(round(0.7 * readout_steps)), n_count=N_COUNT, seed=seed,
-                      eval_ticks=max(500, min(L, 5000)))
+    cfg = sim_train_config(task.name, short, long, stage1_steps, readout_steps, seed)
     res = train(cfg, progress=False, pools=(short, long))
     enc = res.model.eval()
     for p in enc.parameters():
         p.requires_grad_(False)
     return enc, res.readout.eval(), {"train_config": {"stage1_steps": stage1_steps, "readout_steps": readout_steps,
                                                       "demos": n_demos, "short_windows": len(short),
-                                                      "long_window_ticks": L}}
+                                                      "long_window_ticks": L,
+                                                      "augmentation": cfg.use_augmentation}}
+
+
+def sim_train_config(task_name: str, short: Pool, long: Pool, stage1_steps: int, readout_steps: int,
+                     seed: int) -> TrainConfig:
+    """The recipe for `short` / `long` (``sim_pools``): long windows = whole demonstrations (the count memory
+    must span one), 70 % of the readout steps on the short windows, no augmentation (module docstring)."""
+    L = long.force.shape[1]
+    # measured on 32 held-out fries demonstrations (800 readout steps, 96 demonstrations): count-head tick
+    # accuracy 79.5 % with the augmentation, 91.8 % without
+    return TrainConfig(task=task_name, window_ticks=max(500, L), short_window_ticks=max(500, short.force.shape[1]),
+                       n_short_episodes=len(short), n_train_episodes=len(long),
+                       stage1_steps=stage1_steps, stage2_steps=readout_steps,
+                       short_steps=int(round(0.7 * readout_steps)), n_count=N_COUNT, seed=seed,
+                       eval_ticks=max(500, min(L, 5000)), use_augmentation=False)
 
 
 def _features(encoder, force: np.ndarray) -> torch.Tensor:

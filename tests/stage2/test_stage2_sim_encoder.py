@@ -5,7 +5,14 @@ import numpy as np
 import pytest
 
 from sim_tasks import make_task, record_expert_demos
-from stage2.sim_encoder import SHORT_TICKS, decision_counts, score_encoder, sim_pools, train_sim_encoder
+from stage2.sim_encoder import (
+    SHORT_TICKS,
+    decision_counts,
+    score_encoder,
+    sim_pools,
+    sim_train_config,
+    train_sim_encoder,
+)
 
 
 def test_pools_carry_the_simulators_labels():
@@ -19,6 +26,17 @@ def test_pools_carry_the_simulators_labels():
     np.testing.assert_array_equal(long.count[:, -1], np.minimum(d.tick_count[:, -1], 7))
     counts = decision_counts(d)
     assert counts.shape == (int(d.steps.sum()),) and counts[0] == 0 and counts.max() == 3
+
+
+def test_recipe_spans_whole_demonstrations_without_augmentation():
+    task = make_task("fries", max_steps=20, policy_hz=1)
+    d = record_expert_demos(task, 4, seed=0)
+    short, long = sim_pools(d, seed=0)
+    cfg = sim_train_config("fries", short, long, 0, 100, seed=0)
+    # the long windows are the whole recorded streams: the count memory is trained across a demonstration
+    assert cfg.window_ticks == max(500, long.force.shape[1]) and long.force.shape[1] >= int(d.steps.max()) * 100
+    assert cfg.augment_config() is None and cfg.short_steps == 70
+    assert (cfg.n_short_episodes, cfg.n_train_episodes) == (len(short), len(long))
 
 
 @pytest.mark.slow
