@@ -147,6 +147,12 @@ class _Layout:
         self.feat_addr = ctypes.addressof(self.feat_c)
 
 
+def _view_field(i: int, doc: str) -> property:
+    """Field i of a _BlockState (0 revin, 1 conv, 2 ssm): read builds the block's views once; assigning replaces
+    the field (and so detaches the state from its block)."""
+    return property(lambda st: st._fields()[i], lambda st, value: st._fields().__setitem__(i, value), doc=doc)
+
+
 class _BlockState(IntegerState):
     """An IntegerState held as one state block (a ctypes byte array in _Layout's layout) that NativeStep.step passes
     to the C as one pointer. revin, conv and ssm are numpy views of the block, built at first access, so a state
@@ -175,29 +181,9 @@ class _BlockState(IntegerState):
         return v[0] is o[0] and len(v[1]) == len(o[1]) and len(v[2]) == len(o[2]) \
             and all(a is b for a, b in zip(v[1], o[1])) and all(a is b for a, b in zip(v[2], o[2]))
 
-    @property
-    def revin(self) -> np.ndarray:
-        return self._fields()[0]
-
-    @revin.setter
-    def revin(self, value) -> None:
-        self._fields()[0] = value
-
-    @property
-    def conv(self) -> list:
-        return self._fields()[1]
-
-    @conv.setter
-    def conv(self, value) -> None:
-        self._fields()[1] = value
-
-    @property
-    def ssm(self) -> list:
-        return self._fields()[2]
-
-    @ssm.setter
-    def ssm(self, value) -> None:
-        self._fields()[2] = value
+    revin = _view_field(0, "(rows, 4) int64 RevIN moments, a view of the block")
+    conv = _view_field(1, "n_layers x (rows, E, K-1) int16 views of the block")
+    ssm = _view_field(2, "n_layers x (rows, E, N) state views of the block")
 
     def __reduce__(self):
         return IntegerState, (self.revin, list(self.conv), list(self.ssm))
