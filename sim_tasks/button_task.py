@@ -21,6 +21,18 @@ What makes vision alone fail is built in as in the paper:
 * Perceptual aliasing: buttons look the same before and after being pressed, so "hovering above
   blue, not yet pressed" and "hovering above blue, just pressed" give near-identical images.
 
+When a click happens: a tactile switch clicks by snapping through, the force collapsing after the bump's peak
+as the leg slides over the bump. The click (the count, ``clicked``, the tick label) is placed where the press
+force has fallen ``click_drop_frac`` (default half) of the curve's peak-to-valley drop: the middle of the
+collapse, where the force falls steeply, so the force trace itself fixes the tick, and a causal observer sees
+it then as a fall from the peak well above the sensor noise (the smallest half-drop, cherry_mx_green at force
+scale 1, is 0.055 N against ~0.01 N noise). The valley, where the collapse ends, is a broad flat minimum on many
+curves (0.1-0.5 mm within 5 % of its force: 10-50 ticks of a 1 Hz descent), so its tick is not observable
+through the noise; labelling the click there put 2.4 % of a 1 Hz encoder's count ticks wrong, a third of them
+whole clicks missed or forgotten, against 0.9 %, all within +-16 ticks of a click, at half the drop (32
+held-out demonstrations, one encoder seed each). The click happens 0.22-0.85 mm past the peak (0.25-1.64 mm at
+the valley).
+
 No aliasing a policy cannot solve: the camera feature carries an "arm over a button" flag, what a camera
 looking at the fingertip and the panel shows (the fingertip's shadow centred on a button). Without it a
 policy sees x only through camera noise while a goto halts exactly on the slot, and "arrived" vs "a few
@@ -67,7 +79,8 @@ class ButtonTaskConfig:
     press_mm_per_step: descent of one press chunk [mm]. retract_mm_per_tick: lift speed [mm/tick].
     hover_gap_mm: range of the random gap between hover plane and button top [mm].
     visual_noise: std of the camera-feature noise. led_cue: glow of a clicked button's indicator (0 = none);
-    led_noise: std of the camera noise on the indicators."""
+    led_noise: std of the camera noise on the indicators. click_drop_frac: the click happens where the press
+    force has fallen this fraction of the switch curve's peak-to-valley drop (1.0 = at the valley)."""
 
     ticks_per_step: int = 10
     max_steps: int = 70
@@ -78,6 +91,7 @@ class ButtonTaskConfig:
     visual_noise: float = 0.03
     led_cue: float = 0.3
     led_noise: float = 0.3
+    click_drop_frac: float = 0.5
 
     def __post_init__(self) -> None:
         check_decision_timing(self.ticks_per_step, self.max_steps)
@@ -85,12 +99,26 @@ class ButtonTaskConfig:
         if not 0 <= lo <= hi <= 5:
             raise SimTaskError(f"hover_gap_mm must satisfy 0 <= lo <= hi <= 5 mm, got {self.hover_gap_mm}")
         if not 0 < self.press_mm_per_step <= 1.5:
-            # one chunk must not descend from before the click past the pad's bottom-out (>= 1.77 mm after
-            # the click for every measured switch curve)
+            # one chunk must not descend from before the click past the pad's bottom-out (>= 2.67 mm after
+            # the click at half the drop, >= 1.77 mm after the valley, for every measured switch curve)
             raise SimTaskError(f"press_mm_per_step must be in (0, 1.5] mm, got {self.press_mm_per_step}")
         if not (0 <= self.led_cue <= 1 and 0 <= self.led_noise <= 2 and 0 <= self.visual_noise <= 1):
             raise SimTaskError(f"led_cue in [0, 1], led_noise in [0, 2], visual_noise in [0, 1] expected, got "
                                f"{self.led_cue}, {self.led_noise}, {self.visual_noise}")
+        if not 0 < self.click_drop_frac <= 1:
+            raise SimTaskError(f"click_drop_frac must be in (0, 1], got {self.click_drop_frac}")
+
+
+def click_disp_mm(curve: SwitchCurve, drop_frac: float) -> float:
+    """Displacement [mm] past first contact at which the press force of `curve` has fallen `drop_frac` of its
+    peak-to-valley drop (the first grid point at or past it; the valley itself at 1.0)."""
+    d, f = curve.disp_mm, curve.press_force_N
+    ip = int(np.argmin(np.abs(d - curve.bump_peak_disp_mm)))
+    iv = int(np.argmin(np.abs(d - curve.bump_valley_disp_mm)))
+    if drop_frac >= 1.0 or iv <= ip:
+        return float(d[iv])
+    level = f[ip] - drop_frac * (f[ip] - f[iv])
+    return float(d[ip + int(np.argmax(f[ip:iv + 1] <= level))])
 
 
 class ButtonTask:
@@ -110,6 +138,7 @@ class ButtonTask:
     def __init__(self, config: ButtonTaskConfig | None = None, curves: list[SwitchCurve] | None = None) -> None:
         self.cfg = config or ButtonTaskConfig()
         self.curves = curves if curves is not None else click_curves()
+        self.click_mm = np.array([click_disp_mm(c, self.cfg.click_drop_frac) for c in self.curves])
 
     # -- episode set-up -------------------------------------------------------------------------
     def reset(self, init_seeds: np.ndarray, trial_seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -230,11 +259,12 @@ class ButtonTask:
         if d[-1] > c.travel_mm + 0.8:
             self.overshoot[b] = True  # hard bottom-out into the pad
         self.tick_phase[b] = np.where(d > 0, PHASE_LOADING, PHASE_FREE)
-        if not self.clicked[b] and d[-1] >= c.bump_valley_disp_mm:
+        click_mm = self.click_mm[self.curve_idx[b]]
+        if not self.clicked[b] and d[-1] >= click_mm:
             self.clicked[b] = True
             self.click_step[b] = self.t
             self.clicks[b] += 1
-            self.tick_count[b, int(np.argmax(d >= c.bump_valley_disp_mm)):] += 1
+            self.tick_count[b, int(np.argmax(d >= click_mm)):] += 1
             slot = int(round(self.x[b]))
             self.lit[b, slot] = True
             if self.count[b] < 3 and slot == self.layout[b, self.count[b]]:

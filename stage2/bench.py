@@ -27,7 +27,7 @@ import torch
 
 from sim_tasks import TASKS, make_task, record_expert_demos
 from sim_tasks.expert_demos import segmentation_f1
-from stage2.config import TRAINED_VARIANTS, VARIANTS, BenchConfig
+from stage2.config import HELDOUT_DEMOS, TRAINED_VARIANTS, VARIANTS, BenchConfig
 from stage2.evaluation import ENCODER_STEP, Rollouts, evaluate
 from stage2.markdown_report import render_markdown
 from stage2.plot import plot_report
@@ -47,7 +47,6 @@ from vla_adapter.frozen_encoder import load_frozen_encoder
 __all__ = ["TASKS", "VARIANTS", "BenchConfig", "run_bench"]
 PLOT_NAME = "stage2_success.png"
 MARKDOWN_NAME = "stage2.md"
-HELDOUT_DEMOS = 32
 SOURCE = {"true_state": "true_state", "vision_only": "none", "tactile_uniform": "encoder",
           "tactile_phase_uniform": "encoder"}
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from sim_tasks import MAX_DEMOS, TASKS
 from sim_tasks.registry import POLICY_HZ
-from stage2.config import ENCODER_SOURCES, MAX_TRAIN_STEPS, PHASE_SOURCES, BenchConfig
+from stage2.config import ENCODER_SOURCES, HELDOUT_DEMOS, MAX_TRAIN_STEPS, PHASE_SOURCES, BenchConfig
 from stage2.errors import Stage2Error
 from tacbase.cli_runner import add_quiet, bounded_int, run
 
@@ -99,10 +99,72 @@ def _run_bench(args) -> int:
     return 0
 
 
+def _add_sim_encoder(sub) -> None:
+    d = BenchConfig()
+    p = sub.add_parser("sim-encoder", help="train the encoder on one task's simulated force streams and score it "
+                                           "on held-out demonstrations (the bench's encoder, without the policy "
+                                           "rows)",
+                       description="Train Stage 1 + readout on the simulator's expert demonstrations and print the "
+                                   "count head's accuracy (every tick, decision ticks, where its errors sit) and "
+                                   "a probe's per-decision accuracy on held-out demonstrations.")
+    p.add_argument("--task", choices=TASKS, required=True)
+    p.add_argument("--policy-hz", type=int, choices=POLICY_HZ, default=d.policy_hz,
+                   help=f"policy decisions per second of the recorded demonstrations (default {d.policy_hz})")
+    p.add_argument("--demos", type=bounded_int(10, MAX_DEMOS, "--demos"), default=d.n_demos,
+                   help=f"policy demonstrations the probe trains on (default {d.n_demos}, as the bench)")
+    p.add_argument("--encoder-demos", type=bounded_int(8, MAX_DEMOS, "--encoder-demos"), default=d.encoder_demos,
+                   help=f"expert demonstrations the encoder trains on (default {d.encoder_demos})")
+    p.add_argument("--encoder-stage1-steps", type=bounded_int(0, 100_000, "--encoder-stage1-steps"),
+                   default=d.encoder_stage1_steps, help=f"Stage-1 steps (default {d.encoder_stage1_steps})")
+    p.add_argument("--encoder-readout-steps", type=bounded_int(0, 100_000, "--encoder-readout-steps"),
+                   default=d.encoder_readout_steps, help=f"readout steps (default {d.encoder_readout_steps})")
+    p.add_argument("--heldout", type=bounded_int(1, MAX_DEMOS, "--heldout"), default=HELDOUT_DEMOS,
+                   help=f"held-out demonstrations scored (default {HELDOUT_DEMOS}, as the bench)")
+    p.add_argument("--seed", type=bounded_int(0, 2**31 - 1, "--seed"), default=d.seed)
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="also write the scores as JSON to FILE (refused if it exists, unless --overwrite)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    add_quiet(p)
+    p.set_defaults(func=_run_sim_encoder)
+
+
+def _run_sim_encoder(args) -> int:
+    from tacbase.atomic_output import atomic_write_json, check_writable_dir
+
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        if out.exists() and not args.overwrite:
+            raise Stage2Error(f"{out}: exists (pass --overwrite to replace it)")
+        check_writable_dir(out.parent if str(out.parent) else Path("."))
+    cfg = BenchConfig(task=args.task, n_demos=args.demos, seed=args.seed, policy_hz=args.policy_hz,
+                      encoder_demos=args.encoder_demos, encoder_stage1_steps=args.encoder_stage1_steps,
+                      encoder_readout_steps=args.encoder_readout_steps)
+    from stage2.sim_encoder import measure_sim_encoder
+
+    res = measure_sim_encoder(cfg, args.heldout)
+    cmd = (f"python -m stage2 sim-encoder --task {args.task} --policy-hz {args.policy_hz} --demos {args.demos} "
+           f"--encoder-demos {args.encoder_demos} --encoder-stage1-steps {args.encoder_stage1_steps} "
+           f"--encoder-readout-steps {args.encoder_readout_steps} --heldout {args.heldout} --seed {args.seed}")
+    res["command"] = cmd
+    sc, errs = res["scores"], res["scores"]["count_head_errors"]
+    print(f"{args.task} {args.policy_hz} Hz seed {args.seed}: count head tick accuracy "
+          f"{100 * sc['count_head_tick_accuracy']:.2f} % (errors within +-{errs['near_event_ticks']} ticks of an "
+          f"event {100 * errs['error_rate_near_event']:.2f} %, farther {100 * errs['error_rate_far_from_events']:.2f} "
+          f"% in {errs['streams_with_far_errors']} of {args.heldout} streams), decision accuracy "
+          f"{100 * sc['count_head_decision_accuracy']:.2f} %, probe decision accuracy "
+          f"{100 * sc['probe_decision_accuracy']:.2f} %; wall {res['wall_s'] / 60:.1f} min (encoder "
+          f"{res['train_wall_s'] / 60:.1f} min), load {res['loadavg_start'][0]:.1f} -> {res['loadavg_end'][0]:.1f}")
+    if out is not None:
+        atomic_write_json(out, res)
+        print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m stage2", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     _add_bench(sub)
+    _add_sim_encoder(sub)
     return p
 
 

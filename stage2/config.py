@@ -15,6 +15,7 @@ TRAINED_VARIANTS = VARIANTS[1:]
 PHASE_SOURCES = ("subtask", "events", "force")
 ENCODER_SOURCES = ("sim", "random")
 MAX_TRAIN_STEPS = 1_000_000   # behaviour-cloning steps of the last checkpoint
+HELDOUT_DEMOS = 32            # held-out demonstrations the sim encoder is scored on
 MAX_EVAL_EPISODES = 10_000    # n_positions x n_trials; a rollout batch holds every episode's force noise
 
 

@@ -32,6 +32,7 @@ SHORT_TICKS = 1000      # the dense short windows of Stage 1 and the first reado
 SHORT_PER_DEMO = 4      # short windows cut from each demonstration
 N_COUNT = 8             # count classes of the readout (the last one meaning ">= 7")
 _BATCH = 16             # streams per encoder call when scoring
+NEAR_EVENT_TICKS = 30   # a count-head error this close to a change of the true count is a timing error
 
 
 def _segments(force: np.ndarray) -> np.ndarray:
@@ -143,6 +144,29 @@ def decision_counts(demos: ExpertDemos) -> np.ndarray:
     return np.minimum(np.concatenate(out), N_COUNT - 1).astype(np.int64)
 
 
+def error_breakdown(pred: np.ndarray, truth: np.ndarray, active: np.ndarray,
+                    near_ticks: int = NEAR_EVENT_TICKS) -> dict:
+    """Where the count head's errors sit. pred / truth (n, L) int count per tick, active (n, L) bool (the ticks
+    scored). Errors within `near_ticks` of a tick where the true count changes are timing errors (the event
+    is read early or late); the rest are whole missed / extra / forgotten events. Returns the error rate split
+    into the two (fractions of the active ticks) and, per stream, its number of errors of each kind."""
+    err = (pred != truth) & active
+    near = np.zeros_like(err)
+    for b in range(truth.shape[0]):
+        ch = np.flatnonzero(truth[b, 1:] != truth[b, :-1]) + 1
+        if ch.size and err[b].any():
+            e = np.flatnonzero(err[b])
+            near[b, e] = np.abs(e[:, None] - ch[None, :]).min(1) <= near_ticks
+    n_active = max(1, int(active.sum()))
+    far = err & ~near
+    return {"near_event_ticks": near_ticks,
+            "error_rate_near_event": float(near.sum() / n_active),
+            "error_rate_far_from_events": float(far.sum() / n_active),
+            "streams_with_far_errors": int((far.sum(1) > 0).sum()),
+            "errors_near_event_per_stream": near.sum(1).astype(int).tolist(),
+            "errors_far_per_stream": far.sum(1).astype(int).tolist()}
+
+
 def score_encoder(encoder, readout, task, train_features, n_heldout: int, seed: int) -> dict:
     """Count-head accuracy on `n_heldout` held-out demonstrations' streams (every tick up to ``done``, and the
     decision ticks) and a probe's per-decision accuracy, trained on `train_features` (the policy's embedded
@@ -158,9 +182,34 @@ def score_encoder(encoder, readout, task, train_features, n_heldout: int, seed: 
         active = np.arange(held.force.shape[1])[None, :] < (held.steps * held.ticks_per_step)[:, None]
         out["count_head_tick_accuracy"] = float((pred == truth)[active].mean())
         out["count_head_decision_accuracy"] = float((pred[b, t] == truth[b, t]).mean())
+        out["count_head_errors"] = error_breakdown(pred, truth, active)
     ok = train_features.h_valid
     y_tr = decision_counts(train_features.demos)[ok]
     out["probe_decision_accuracy"] = _probe_accuracy(torch.from_numpy(train_features.h[ok]), y_tr, feats[b, t],
                                                      truth[b, t], seed)
     out["heldout_demos"] = n_heldout
     return out
+
+
+def measure_sim_encoder(cfg, n_heldout: int) -> dict:
+    """Train the sim encoder of a ``stage2.config.BenchConfig`` and score it exactly as the bench does (the
+    probe trained on the bench's ``cfg.n_demos`` policy demonstrations), without the policy rows. Returns the
+    scores (``score_encoder``) with the training info, wall-clock seconds and load averages."""
+    import os
+    import time
+
+    from sim_tasks import make_task
+    from vla_adapter.demo_features import embed_demos
+
+    t0 = time.perf_counter()
+    load_start = os.getloadavg()
+    torch.set_num_threads(1)
+    task = make_task(cfg.task, cfg.max_steps, cfg.policy_hz)
+    enc, head, info = train_sim_encoder(task, cfg.encoder_demos, cfg.encoder_stage1_steps,
+                                        cfg.encoder_readout_steps, cfg.seed)
+    t_train = time.perf_counter() - t0
+    features = embed_demos(record_expert_demos(task, cfg.n_demos, cfg.seed), enc)
+    scores = score_encoder(enc, head, task, features, n_heldout, cfg.seed)
+    return {"task": cfg.task, "policy_hz": cfg.policy_hz, "seed": cfg.seed, "scores": scores, **info,
+            "train_wall_s": t_train, "wall_s": time.perf_counter() - t0, "loadavg_start": list(load_start),
+            "loadavg_end": list(os.getloadavg())}

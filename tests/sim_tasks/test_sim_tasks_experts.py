@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sim_tasks import MAX_DEMOS, SimTaskError, make_task, record_expert_demos
-from sim_tasks.button_task import DONE, GOTO0, PRESS, RETRACT, ButtonTask, ButtonTaskConfig
+from sim_tasks.button_task import DONE, GOTO0, PRESS, RETRACT, ButtonTask, ButtonTaskConfig, click_disp_mm
 from sim_tasks.fries_task import FriesTask, FriesTaskConfig
 
 
@@ -114,6 +114,8 @@ def test_bad_parameters_are_named_errors():
         ButtonTaskConfig(max_steps=5)
     with pytest.raises(SimTaskError, match="max_steps"):
         FriesTaskConfig(max_steps=100_000)
+    with pytest.raises(SimTaskError, match="click_drop_frac"):
+        ButtonTaskConfig(click_drop_frac=0.0)
 
 
 def test_camera_frames_show_the_arm_moving_and_pressing():
@@ -218,3 +220,44 @@ def test_segmentations_are_scored_against_the_ground_truth():
     for kind in ("force", "events"):
         r = segmentation_f1(d, kind)
         assert 0 <= r["f1"] <= 1 and r["true_boundaries"] == perfect["true_boundaries"]
+
+
+def test_click_sits_in_the_snap_through_of_every_curve():
+    task = ButtonTask()
+    for c, mm in zip(task.curves, task.click_mm):
+        assert c.bump_peak_disp_mm < mm <= c.bump_valley_disp_mm   # a clicky jade drops in one grid step
+        assert click_disp_mm(c, 1.0) == c.bump_valley_disp_mm
+        # the chunk that clicks cannot reach the pad's bottom-out (the press_mm_per_step bound)
+        assert c.travel_mm + 0.8 - mm > 1.5
+
+
+def test_click_label_is_causal_at_half_the_drop():
+    """Noise-free 1 Hz expert episodes: the count rises after the press's force peak, once the force has fallen
+    45 % of the peak-to-valley drop below its running maximum (never before the fall is visible) and at most two
+    ticks (the curve's 0.01 mm grid) after it has fallen half."""
+    task = make_task("button", policy_hz=1)
+    init = np.arange(12)
+    task.reset(init, init + 100)
+    task.noise[:] = 0.0
+    force, count = [], []
+    while not task.done.all():
+        f, _, _ = task.step(task.expert_action())
+        force.append(f)
+        count.append(task.tick_count.copy())
+    force, count = np.concatenate(force, 1), np.concatenate(count, 1)
+    n_clicks = 0
+    for b in range(task.B):
+        c = task.curves[task.curve_idx[b]]
+        ip = int(np.argmin(np.abs(c.disp_mm - c.bump_peak_disp_mm)))
+        iv = int(np.argmin(np.abs(c.disp_mm - c.bump_valley_disp_mm)))
+        half = 0.5 * task.gain[b] * task.force_scale[b] * (c.press_force_N[ip] - c.press_force_N[iv])
+        for k in np.flatnonzero(np.diff(count[b]) > 0) + 1:
+            st = k - 1
+            while st > 0 and force[b, st - 1] > 0:   # back to the first contact tick of this press
+                st -= 1
+            runmax = np.maximum.accumulate(force[b, st:k + 1])
+            fall = runmax - force[b, st:k + 1]
+            assert fall[-1] >= 0.9 * half and np.argmax(fall >= half) + 2 >= k - st, (b, k)
+            assert int(np.argmax(force[b, st:k + 1])) < k - st   # after the peak
+            n_clicks += 1
+    assert n_clicks == 3 * task.B

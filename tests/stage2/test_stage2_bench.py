@@ -33,17 +33,17 @@ def test_tiny_run_pinned_numbers(tiny_run):
     """Regression pin: 12 expert demos at 1 Hz, a seeded random encoder, 5 and 10 behaviour-cloning steps, 2 seeds."""
     rep = _strict_json(tiny_run / "stage2.json")
     run = rep["runs"]["button"]
-    assert run["demo_steps"] == 216 and run["ticks_per_decision"] == 100
+    assert run["demo_steps"] == 201 and run["ticks_per_decision"] == 100
     assert run["expert_on_eval_episodes"] == {"global_success": 1.0, "atomic_success": 1.0}
     loss = {(r["variant"], r["train_steps"]): r["train_loss_last100"] for r in rep["results"] if r["train_steps"]}
     assert loss == pytest.approx(PINNED_LOSS, rel=1e-5)
 
 
 PINNED_LOSS = {  # mean over the two training seeds
-    ("true_state", 5): 1.58700355, ("true_state", 10): 1.49968287,
-    ("vision_only", 5): 1.7147084, ("vision_only", 10): 1.61924773,
-    ("tactile_uniform", 5): 1.62832878, ("tactile_uniform", 10): 1.53102893,
-    ("tactile_phase_uniform", 5): 1.69145002, ("tactile_phase_uniform", 10): 1.64538748}
+    ("true_state", 5): 1.61237015, ("true_state", 10): 1.52148849,
+    ("vision_only", 5): 1.72743443, ("vision_only", 10): 1.63385896,
+    ("tactile_uniform", 5): 1.63817327, ("tactile_uniform", 10): 1.54365277,
+    ("tactile_phase_uniform", 5): 1.69186951, ("tactile_phase_uniform", 10): 1.64873754}
 
 
 def test_report_contract(tiny_run):

@@ -54,3 +54,39 @@ def test_tiny_training_and_scores():
     for k in ("count_head_tick_accuracy", "count_head_decision_accuracy", "probe_decision_accuracy"):
         assert 0 <= sc[k] <= 1
     assert info["train_config"]["readout_steps"] == 2
+
+
+def test_error_breakdown_separates_timing_from_missed_events():
+    from stage2.sim_encoder import error_breakdown
+
+    truth = np.zeros((2, 300), np.int64)
+    truth[:, 100:] = 1
+    pred = truth.copy()
+    pred[0, 95:100] = 1          # read 5 ticks early: timing
+    pred[1, 200:260] = 0         # forgotten 100 ticks after the event: a whole miss
+    active = np.ones_like(truth, bool)
+    active[1, 250:] = False      # not scored
+    out = error_breakdown(pred, truth, active, near_ticks=30)
+    assert out["errors_near_event_per_stream"] == [5, 0] and out["errors_far_per_stream"] == [0, 50]
+    assert out["streams_with_far_errors"] == 1
+    assert out["error_rate_near_event"] == pytest.approx(5 / 550)
+    assert out["error_rate_far_from_events"] == pytest.approx(50 / 550)
+
+
+@pytest.mark.slow
+def test_sim_encoder_command(tmp_path, capsys):
+    import json
+
+    from stage2.cli import main
+
+    out = tmp_path / "enc.json"
+    args = ["sim-encoder", "--task", "button", "--demos", "10", "--encoder-demos", "8", "--encoder-stage1-steps",
+            "1", "--encoder-readout-steps", "2", "--heldout", "2", "--out", str(out)]
+    assert main(args) == 0
+    assert "count head tick accuracy" in capsys.readouterr().out
+    rep = json.loads(out.read_text())
+    assert rep["command"].startswith("python -m stage2 sim-encoder --task button --policy-hz 1")
+    assert 0 <= rep["scores"]["count_head_tick_accuracy"] <= 1
+    assert len(rep["scores"]["count_head_errors"]["errors_far_per_stream"]) == 2
+    assert main(args) == 3                                   # an earlier result is not overwritten
+    assert "exists" in capsys.readouterr().err
