@@ -137,6 +137,7 @@ def run_bench(cfg: BenchConfig, out_dir: Path, *, overwrite: bool = False, quiet
         "feature_dim": encoder.feature_dim,
         "policy_hz": cfg.policy_hz,
         "ticks_per_decision": int(task.cfg.ticks_per_step),
+        "task_config": {k: list(v) if isinstance(v, tuple) else v for k, v in task.cfg.__dict__.items()},
         "max_decisions": int(task.cfg.max_steps),
         "n_demos": cfg.n_demos,
         "demo_steps": int(demos.action.size),

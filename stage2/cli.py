@@ -10,7 +10,7 @@ from sim_tasks import MAX_DEMOS, TASKS
 from sim_tasks.registry import POLICY_HZ
 from stage2.config import ENCODER_SOURCES, HELDOUT_DEMOS, MAX_TRAIN_STEPS, PHASE_SOURCES, BenchConfig
 from stage2.errors import Stage2Error
-from tacbase.cli_runner import add_quiet, bounded_int, run
+from tacbase.cli_runner import add_quiet, bounded_float, bounded_int, run
 
 
 def _steps(text: str) -> tuple[int, ...]:
@@ -120,6 +120,9 @@ def _add_sim_encoder(sub) -> None:
                    default=d.encoder_readout_steps, help=f"readout steps (default {d.encoder_readout_steps})")
     p.add_argument("--heldout", type=bounded_int(1, MAX_DEMOS, "--heldout"), default=HELDOUT_DEMOS,
                    help=f"held-out demonstrations scored (default {HELDOUT_DEMOS}, as the bench)")
+    p.add_argument("--click-drop-frac", type=bounded_float(0.0, 1.0, "--click-drop-frac", lo_open=True),
+                   default=None, help="button only: where a click happens, as the fraction of the switch curve's "
+                                      "peak-to-valley force drop (default: the task's own; 1.0 = at the valley)")
     p.add_argument("--seed", type=bounded_int(0, 2**31 - 1, "--seed"), default=d.seed)
     p.add_argument("--out", default=None, metavar="FILE",
                    help="also write the scores as JSON to FILE (refused if it exists, unless --overwrite)")
@@ -131,6 +134,9 @@ def _add_sim_encoder(sub) -> None:
 def _run_sim_encoder(args) -> int:
     from tacbase.atomic_output import atomic_write_json, check_writable_dir
 
+    if args.click_drop_frac is not None and args.task != "button":
+        raise Stage2Error(f"--click-drop-frac {args.click_drop_frac}: only the button task has clicks, not "
+                          f"{args.task!r}")
     out = Path(args.out) if args.out else None
     if out is not None:
         if out.exists() and not args.overwrite:
@@ -141,10 +147,11 @@ def _run_sim_encoder(args) -> int:
                       encoder_readout_steps=args.encoder_readout_steps)
     from stage2.sim_encoder import measure_sim_encoder
 
-    res = measure_sim_encoder(cfg, args.heldout)
+    res = measure_sim_encoder(cfg, args.heldout, args.click_drop_frac)
     cmd = (f"python -m stage2 sim-encoder --task {args.task} --policy-hz {args.policy_hz} --demos {args.demos} "
            f"--encoder-demos {args.encoder_demos} --encoder-stage1-steps {args.encoder_stage1_steps} "
-           f"--encoder-readout-steps {args.encoder_readout_steps} --heldout {args.heldout} --seed {args.seed}")
+           f"--encoder-readout-steps {args.encoder_readout_steps} --heldout {args.heldout} --seed {args.seed}"
+           + (f" --click-drop-frac {args.click_drop_frac}" if args.click_drop_frac is not None else ""))
     res["command"] = cmd
     sc, errs = res["scores"], res["scores"]["count_head_errors"]
     print(f"{args.task} {args.policy_hz} Hz seed {args.seed}: count head tick accuracy "

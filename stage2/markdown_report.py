@@ -93,6 +93,17 @@ def render_markdown(report: dict) -> str:
             parts = [f"{k.replace('_', ' ')} {100 * v:.1f} %" for k, v in sc.items() if isinstance(v, float)]
             lines.append(f"- encoder on {sc.get('heldout_demos')} held-out simulator demonstrations: "
                          + ", ".join(parts) + " (count head target >= 99 %)")
+            errs = sc.get("count_head_errors")
+            if errs:
+                lines.append(f"- count head errors: {100 * errs['error_rate_near_event']:.2f} % of the ticks within "
+                             f"+-{errs['near_event_ticks']} ticks of a true event (read early / late), "
+                             f"{100 * errs['error_rate_far_from_events']:.2f} % farther (events missed, added or "
+                             f"forgotten; in {errs['streams_with_far_errors']} of {sc.get('heldout_demos')} "
+                             "demonstrations)")
+        drop = (meta.get("task_config") or {}).get("click_drop_frac")
+        if drop is not None:
+            lines.append(f"- a click happens where the press force has fallen {100 * drop:.0f} % of the switch "
+                         "curve's peak-to-valley drop (`ButtonTaskConfig.click_drop_frac`)")
         f1 = meta.get("segmentation_boundary_f1") or {}
         if f1:
             lines.append(f"- phases for Phase-Uniform Sampling: {meta.get('phases')} "

@@ -32,6 +32,10 @@ SHORT_TICKS = 1000      # the dense short windows of Stage 1 and the first reado
 SHORT_PER_DEMO = 4      # short windows cut from each demonstration
 N_COUNT = 8             # count classes of the readout (the last one meaning ">= 7")
 _BATCH = 16             # streams per encoder call when scoring
+# share of the readout steps on the short windows, the rest on whole demonstrations; cloth's four edges span
+# ~2500 ticks of a 1 Hz demonstration (a 1000-tick short window holds at most two), so its count memory is
+# learned on the long windows
+SHORT_STEP_FRAC = {"button": 0.7, "fries": 0.7, "cloth": 0.7}
 NEAR_EVENT_TICKS = 30   # a count-head error this close to a change of the true count is a timing error
 
 
@@ -84,6 +88,7 @@ def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int,
     for p in enc.parameters():
         p.requires_grad_(False)
     return enc, res.readout.eval(), {"train_config": {"stage1_steps": stage1_steps, "readout_steps": readout_steps,
+                                                      "short_window_steps": cfg.short_steps,
                                                       "demos": n_demos, "short_windows": len(short),
                                                       "long_window_ticks": L,
                                                       "augmentation": cfg.use_augmentation}}
@@ -92,14 +97,16 @@ def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int,
 def sim_train_config(task_name: str, short: Pool, long: Pool, stage1_steps: int, readout_steps: int,
                      seed: int) -> TrainConfig:
     """The recipe for `short` / `long` (``sim_pools``): long windows = whole demonstrations (the count memory
-    must span one), 70 % of the readout steps on the short windows, no augmentation (module docstring)."""
+    must span one), ``SHORT_STEP_FRAC`` of the readout steps on the short windows, no augmentation (module
+    docstring)."""
     L = long.force.shape[1]
     # measured on 32 held-out fries demonstrations (800 readout steps, 96 demonstrations): count-head tick
     # accuracy 79.5 % with the augmentation, 91.8 % without
     return TrainConfig(task=task_name, window_ticks=max(500, L), short_window_ticks=max(500, short.force.shape[1]),
                        n_short_episodes=len(short), n_train_episodes=len(long),
                        stage1_steps=stage1_steps, stage2_steps=readout_steps,
-                       short_steps=int(round(0.7 * readout_steps)), n_count=N_COUNT, seed=seed,
+                       short_steps=int(round(SHORT_STEP_FRAC[task_name] * readout_steps)), n_count=N_COUNT,
+                       seed=seed,
                        eval_ticks=max(500, min(L, 5000)), use_augmentation=False)
 
 
@@ -191,9 +198,10 @@ def score_encoder(encoder, readout, task, train_features, n_heldout: int, seed: 
     return out
 
 
-def measure_sim_encoder(cfg, n_heldout: int) -> dict:
+def measure_sim_encoder(cfg, n_heldout: int, click_drop_frac: float | None = None) -> dict:
     """Train the sim encoder of a ``stage2.config.BenchConfig`` and score it exactly as the bench does (the
-    probe trained on the bench's ``cfg.n_demos`` policy demonstrations), without the policy rows. Returns the
+    probe trained on the bench's ``cfg.n_demos`` policy demonstrations), without the policy rows.
+    `click_drop_frac` (button only) overrides where the task puts a click (``ButtonTaskConfig``). Returns the
     scores (``score_encoder``) with the training info, wall-clock seconds and load averages."""
     import os
     import time
@@ -205,11 +213,18 @@ def measure_sim_encoder(cfg, n_heldout: int) -> dict:
     load_start = os.getloadavg()
     torch.set_num_threads(1)
     task = make_task(cfg.task, cfg.max_steps, cfg.policy_hz)
+    if click_drop_frac is not None:
+        from dataclasses import replace
+
+        from sim_tasks.button_task import ButtonTask
+
+        task = ButtonTask(replace(task.cfg, click_drop_frac=click_drop_frac))
     enc, head, info = train_sim_encoder(task, cfg.encoder_demos, cfg.encoder_stage1_steps,
                                         cfg.encoder_readout_steps, cfg.seed)
     t_train = time.perf_counter() - t0
     features = embed_demos(record_expert_demos(task, cfg.n_demos, cfg.seed), enc)
     scores = score_encoder(enc, head, task, features, n_heldout, cfg.seed)
-    return {"task": cfg.task, "policy_hz": cfg.policy_hz, "seed": cfg.seed, "scores": scores, **info,
+    return {"task": cfg.task, "policy_hz": cfg.policy_hz, "seed": cfg.seed,
+            "click_drop_frac": getattr(task.cfg, "click_drop_frac", None), "scores": scores, **info,
             "train_wall_s": t_train, "wall_s": time.perf_counter() - t0, "loadavg_start": list(load_start),
             "loadavg_end": list(os.getloadavg())}
