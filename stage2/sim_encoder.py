@@ -32,10 +32,12 @@ SHORT_TICKS = 1000      # the dense short windows of Stage 1 and the first reado
 SHORT_PER_DEMO = 4      # short windows cut from each demonstration
 N_COUNT = 8             # count classes of the readout (the last one meaning ">= 7")
 _BATCH = 16             # streams per encoder call when scoring
-# share of the readout steps on the short windows, the rest on whole demonstrations; cloth's four edges span
+# share of the readout steps on the short windows, the rest on whole demonstrations. Cloth's four edges span
 # ~2500 ticks of a 1 Hz demonstration (a 1000-tick short window holds at most two), so its count memory is
-# learned on the long windows
-SHORT_STEP_FRAC = {"button": 0.7, "fries": 0.7, "cloth": 0.7}
+# learned on the long windows: with 0.7 its count head (256 demonstrations x 3200 steps, seed 0) lost or
+# doubled the 3rd / 4th edge of the three weakest-fabric demonstrations of 32 held out, 98.5 % tick accuracy;
+# with 0.4, 99.99 %
+SHORT_STEP_FRAC = {"button": 0.7, "fries": 0.7, "cloth": 0.4}
 NEAR_EVENT_TICKS = 30   # a count-head error this close to a change of the true count is a timing error
 
 
