@@ -2,7 +2,8 @@
 buys, what the shipped checkpoint buys, wall time; and `tacmamba embed` speed against real time.
 
 Usage: python benchmarks/recording_training.py [--unlabelled 40] [--labelled 8] [--test 16] [--ticks 5000]
-                                               [--work DIR] [--out reports/recording_training.json]
+                                               [--presses diverse|narrow] [--variants A,B] [--seeds 0,1]
+                                               [--data-seed 0] [--work DIR] [--out reports/recording_training.json]
 
 The training folder holds --unlabelled + --labelled + 2 labelled generated episodes of --ticks ticks (default 50 s):
 `train --data` holds 2 of the labelled ones out by episode (--val-fraction), so the readout sees exactly --labelled.
@@ -17,7 +18,15 @@ held-out line. Variants, each one `python -m tacmamba train --data` run on the s
   encoder's features);
 * ``init_default``: ``--init default`` (the shipped pretrained checkpoint, then both stages on the folder at the
   fine-tune learning rate);
-* ``shipped_checkpoint_untrained``: the shipped checkpoint scored as it is (what the fine-tune adds).
+* ``shipped_checkpoint_untrained``: the shipped checkpoint scored as it is (what the fine-tune adds);
+* fine-tune recipes with explicit flags (so their meaning does not move with the defaults), not run unless named in
+  ``--variants``: ``init_sN_lrX`` = ``--init default --stage1-steps N --lr X`` (``s0``: no Stage 1, the readout
+  stage only); ``_r3600``: 3600 readout steps (3300 on the short windows) instead of 1800 (1500).
+
+``--seeds 0,1`` runs every trained variant once per training seed (``train --seed``: the held-out split, the
+windows and the initialisation of what is not loaded); results are keyed ``variant@seedS`` and the markdown adds a
+table of the mean and each seed. ``--data-seed K`` generates the training folder with generator seed 2K+1 and the
+test folder with 2K+2 (K = 0: seeds 1 and 2).
 
 ``--presses diverse`` (default) generates the recordings with the press process the shipped checkpoint was trained
 on, so for ``init_default`` they are in its training distribution; ``--presses narrow`` (the earlier generator) is
@@ -55,6 +64,20 @@ VARIANTS = {
     "readout_head_only_random_encoder": ["--stage1-steps", "0", "--frozen-encoder"],
     PRETRAINED_ONLY: None,          # no training: the shipped checkpoint scored as it is
 }
+FINETUNE_VARIANTS = {
+    "init_s300_lr1e-3": ["--init", "default", "--stage1-steps", "300", "--lr", "1e-3"],
+    "init_s300_lr1e-4": ["--init", "default", "--stage1-steps", "300", "--lr", "1e-4"],
+    "init_s100_lr1e-4": ["--init", "default", "--stage1-steps", "100", "--lr", "1e-4"],
+    "init_s0_lr1e-4": ["--init", "default", "--stage1-steps", "0", "--lr", "1e-4"],
+    "init_s0_lr3e-4": ["--init", "default", "--stage1-steps", "0", "--lr", "3e-4"],
+    "init_s300_lr5e-5": ["--init", "default", "--stage1-steps", "300", "--lr", "5e-5"],
+    "init_s300_lr2e-4": ["--init", "default", "--stage1-steps", "300", "--lr", "2e-4"],
+    "init_s600_lr1e-4": ["--init", "default", "--stage1-steps", "600", "--lr", "1e-4"],
+    # twice the readout steps, the extra ones on the short spliced windows
+    "init_s300_lr1e-4_r3600": ["--init", "default", "--stage1-steps", "300", "--lr", "1e-4",
+                               "--readout-steps", "3600", "--short-steps", "3300"],
+}
+ALL_VARIANTS = {**VARIANTS, **FINETUNE_VARIANTS}
 TARGET_ACCURACY = 0.90
 TARGET_VARIANTS = ("stage1_then_readout", "init_default")   # from scratch, and the recipe for a user with few labels
 TARGET_TRAIN_S = 900.0
@@ -95,7 +118,11 @@ def main(argv=None) -> int:
     ap.add_argument("--presses", choices=("diverse", "narrow"), default="diverse",
                     help="press process of the generated recordings (`data generate --presses`): diverse, the one "
                          "the shipped checkpoint was trained on, or narrow, another one")
-    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated subset of " + ", ".join(VARIANTS))
+    ap.add_argument("--variants", default=",".join(VARIANTS),
+                    help="comma-separated subset of " + ", ".join(ALL_VARIANTS))
+    ap.add_argument("--seeds", default="", help="comma-separated training seeds (train --seed), each trained variant "
+                                                "run once per seed (default: the recipe's seed, one run)")
+    ap.add_argument("--data-seed", type=int, default=0, help="generator seeds 2K+1 (training) and 2K+2 (test)")
     ap.add_argument("--train-flags", default="", help="extra flags for every `train` run (a quick check of this "
                                                       "script, e.g. '--stage1-steps 2 --readout-steps 4'); the "
                                                       "report records them")
@@ -106,9 +133,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="reports/recording_training.json", help="JSON report (the .md beside it)")
     args = ap.parse_args(argv)
     variants = [v for v in args.variants.split(",") if v]
-    unknown = sorted(set(variants) - set(VARIANTS))
+    unknown = sorted(set(variants) - set(ALL_VARIANTS))
     if unknown:
         ap.error(f"--variants: unknown {unknown}")
+    try:
+        args.seed_list = [int(x) for x in args.seeds.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--seeds {args.seeds!r}: expected comma-separated integers")
+    if args.data_seed < 0:
+        ap.error(f"--data-seed {args.data_seed}: expected >= 0")
     out = Path(args.out)
 
     def write(report: dict) -> None:   # after every variant, so a long run leaves what it measured
@@ -133,12 +166,12 @@ def _kept_results(args) -> tuple[dict, dict | None]:
     old = json.loads(path.read_text())
     f = old.get("folder", {})
     same = (f.get("unlabelled"), f.get("labelled_trained_on"), f.get("test_recordings"), f.get("ticks_per_recording"),
-            old.get("extra_train_flags"), f.get("presses", "narrow")) == (
-        args.unlabelled, args.labelled, args.test, args.ticks, args.train_flags, args.presses)
+            old.get("extra_train_flags"), f.get("presses", "narrow"), f.get("generator_seeds", {}).get("train", 1)) == (
+        args.unlabelled, args.labelled, args.test, args.ticks, args.train_flags, args.presses, 2 * args.data_seed + 1)
     if not same:
         raise SystemExit(f"--keep-others: {path} was measured on other folder sizes or train flags")
     return ({k: dict(v, kept_from_earlier_run=True) for k, v in old.get("variants", {}).items()
-             if k not in args.variants.split(",")}, old.get("embed"))
+             if k.split("@")[0] not in args.variants.split(",")}, old.get("embed"))
 
 
 def _bench(args, variants: list[str], work: Path, write) -> dict:
@@ -146,21 +179,28 @@ def _bench(args, variants: list[str], work: Path, write) -> dict:
     n_lab = args.labelled + HELD_OUT_IN_FOLDER
     total = args.unlabelled + n_lab
     gen = [_run(["data", "generate", "--episodes", str(total), "--labelled", str(n_lab), "--ticks", str(args.ticks),
-                 "--seed", "1", "--presses", args.presses, "--out", str(train_dir), "--overwrite", "--quiet"]),
-           _run(["data", "generate", "--episodes", str(args.test), "--ticks", str(args.ticks), "--seed", "2",
+                 "--seed", str(2 * args.data_seed + 1), "--presses", args.presses, "--out", str(train_dir),
+                 "--overwrite", "--quiet"]),
+           _run(["data", "generate", "--episodes", str(args.test), "--ticks", str(args.ticks),
+                 "--seed", str(2 * args.data_seed + 2),
                  "--presses", args.presses, "--out", str(test_dir), "--overwrite", "--quiet"])]
     val_fraction = HELD_OUT_IN_FOLDER / n_lab
     results, embed = _kept_results(args)
-    for name in variants:
-        if VARIANTS[name] is None:
+    runs = [(name, seed) for name in variants
+            for seed in ([None] if ALL_VARIANTS[name] is None or not args.seed_list else args.seed_list)]
+    for base, seed in runs:
+        name = base if seed is None else f"{base}@seed{seed}"
+        if ALL_VARIANTS[base] is None:
             from tacmamba.pretrained import DEFAULT_CHECKPOINT
             ck, tr = DEFAULT_CHECKPOINT, None
         else:
-            ck = work / f"run_{name}" / "encoder.ckpt"
+            ck = work / f"run_{name.replace('@', '_')}" / "encoder.ckpt"
             tr = _run(["train", "--data", str(train_dir), "--out", str(ck.parent), "--overwrite", "--quiet",
-                       "--val-fraction", f"{val_fraction:.6g}", *args.train_flags.split(), *VARIANTS[name]])
+                       "--val-fraction", f"{val_fraction:.6g}", *args.train_flags.split(), *ALL_VARIANTS[base],
+                       *([] if seed is None else ["--seed", str(seed)])])
         ev = _run(["eval", "--checkpoint", str(ck), "--data", str(test_dir), "--quiet"])
-        results[name] = {"train": {k: v for k, v in tr.items() if k != "stdout"} if tr else None,
+        results[name] = {"variant": base, "seed": seed,
+                         "train": {k: v for k, v in tr.items() if k != "stdout"} if tr else None,
                          "train_stdout_tail": tr["stdout"][-4:] if tr else [],
                          "heldout_accuracy_in_folder": _last_value(tr["stdout"], "heldout_accuracy") if tr else None,
                          "test_accuracy": _last_value(ev["stdout"], "accuracy"),
@@ -168,7 +208,7 @@ def _bench(args, variants: list[str], work: Path, write) -> dict:
         print(f"{name}: test accuracy {results[name]['test_accuracy']}, held-out (folder) "
               f"{results[name]['heldout_accuracy_in_folder']}, train {tr['wall_s'] if tr else 0:.0f} s wall",
               flush=True)
-        if name == "stage1_then_readout":
+        if base == "stage1_then_readout" and embed is None:
             embed = _embed_speed(args, ck, test_dir, work / "embed")
         write(_report(args, gen, results, embed, val_fraction, complete=False))
     report = _report(args, gen, results, embed, val_fraction, complete=True)
@@ -189,9 +229,8 @@ def _embed_speed(args, ck: Path, test_dir: Path, out: Path) -> dict:
 
 def _report(args, gen: list[dict], results: dict, embed: dict | None, val_fraction: float, complete: bool) -> dict:
     checks = {}
-    for name in TARGET_VARIANTS:
-        run = results.get(name)
-        if run:
+    for name, run in results.items():
+        if name.split("@")[0] in TARGET_VARIANTS:
             checks[f"{name}_test_accuracy_ge_0.90"] = (run["test_accuracy"] or 0.0) >= TARGET_ACCURACY
             checks[f"{name}_train_wall_le_900_s"] = run["train"]["wall_s"] <= TARGET_TRAIN_S
     if embed:
@@ -202,9 +241,10 @@ def _report(args, gen: list[dict], results: dict, embed: dict | None, val_fracti
         "folder": {"unlabelled": args.unlabelled, "labelled_trained_on": args.labelled,
                    "labelled_held_out_in_folder": HELD_OUT_IN_FOLDER, "val_fraction": val_fraction,
                    "ticks_per_recording": args.ticks, "seconds_per_recording": args.ticks / 100.0,
-                   "test_recordings": args.test, "generator_seeds": {"train": 1, "test": 2},
+                   "test_recordings": args.test,
+                   "generator_seeds": {"train": 2 * args.data_seed + 1, "test": 2 * args.data_seed + 2},
                    "presses": args.presses},
-        "extra_train_flags": args.train_flags,
+        "extra_train_flags": args.train_flags, "training_seeds": args.seed_list or None,
         "generate": [{k: v for k, v in g.items() if k != "stdout"} for g in gen],
         "complete": complete, "variants": results, "embed": embed, "checks": checks,
         "targets_met": all(checks.values()),
@@ -228,9 +268,26 @@ def _provenance() -> dict:
 
     watched = ["tacmamba/train_config.py", "tacmamba/window_sampling.py", "tacmamba/stage1_training.py",
                "tacmamba/readout_training.py", "tacmamba/readout.py", "tactile_data"]
-    return {"git_head": git("rev-parse", "HEAD"),
+    snapshot = ROOT / "SNAPSHOT_OF_GIT_HEAD"    # a `git archive` copy run outside the work tree names its commit
+    head = git("rev-parse", "HEAD") or (snapshot.read_text().strip() if snapshot.is_file() else "")
+    return {"git_head": head,
             "uncommitted_recipe_or_generator_files": git("diff", "--name-only", "HEAD", "--", *watched).splitlines(),
+            "run_in_snapshot": snapshot.is_file(),
             "default_checkpoint_sha256": file_sha256(DEFAULT_CHECKPOINT) if DEFAULT_CHECKPOINT.is_file() else None}
+
+
+def _seed_summary(variants: dict) -> str:
+    """A table of the mean test accuracy and each seed's, per variant run with more than one training seed."""
+    by = {}
+    for name, v in variants.items():
+        if v.get("seed") is not None and v["test_accuracy"] is not None:
+            by.setdefault(v.get("variant", name.split("@")[0]), []).append((v["seed"], v["test_accuracy"]))
+    if not by:
+        return ""
+    rows = [[base, f"{sum(a for _, a in runs) / len(runs):.4f}", f"{min(a for _, a in runs):.4f}",
+             ", ".join(f"seed {s}: {a:.4f}" for s, a in sorted(runs))] for base, runs in by.items()]
+    return "\nPer variant over training seeds (test accuracy):\n\n" + markdown_table(
+        ["variant", "mean", "worst", "each seed"], rows, ["l", "r", "r", "l"])
 
 
 def _markdown(r: dict) -> str:
@@ -243,20 +300,23 @@ def _markdown(r: dict) -> str:
             for name, v in r["variants"].items()]
     text = "# train --data on recordings\n\n" + ("" if r["complete"] else "(partial: the run was still going)\n\n")
     text += (f"{f['unlabelled']} unlabelled + {f['labelled_trained_on']} labelled {f['seconds_per_recording']:.0f}-s "
-            f"recordings of the `{f.get('presses', 'narrow')}` press process trained on "
+            f"recordings of the `{f.get('presses', 'narrow')}` press process (generator seed "
+            f"{f['generator_seeds']['train']}, test {f['generator_seeds']['test']}) trained on "
             f"({f['labelled_held_out_in_folder']} more labelled ones in the folder are held out "
             f"by `--val-fraction {f['val_fraction']:.3g}`); test: {f['test_recordings']} more labelled recordings no "
             "variant trained on (`tacmamba eval`, per-tick count accuracy over all ticks). One thread per process; "
             f"{r['machine']}.\n\n")
     text += markdown_table(["variant", "test accuracy", "held-out (folder)", "train wall s", "train CPU s",
                             "load before / after"], rows, ["l", "r", "r", "r", "r", "r"])
+    text += _seed_summary(r["variants"])
     if r["embed"]:
         e = r["embed"]
         text += (f"\n`embed` over the {f['test_recordings']} test recordings ({e['recorded_seconds']:.0f} s recorded): "
                  f"{e['wall_s']:.1f} s wall, {e['real_time_factor_wall']:.0f}x real time (whole command).\n")
     pv = r.get("provenance", {})
     if pv:
-        text += (f"\nMeasured at git {pv['git_head'][:12]} (uncommitted recipe / generator files: "
+        snap = " (in a `git archive` snapshot of it)" if pv.get("run_in_snapshot") else ""
+        text += (f"\nMeasured at git {pv['git_head'][:12]}{snap} (uncommitted recipe / generator files: "
                  f"{', '.join(pv['uncommitted_recipe_or_generator_files']) or 'none'}); `--init default` read "
                  f"tacmamba/pretrained/default.ckpt sha256 {str(pv['default_checkpoint_sha256'])[:16]}.\n")
     text += "\nChecks: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in r["checks"].items()) + "\n"
