@@ -95,9 +95,9 @@ def render_markdown(report: dict) -> str:
                          + ", ".join(parts) + " (count head target >= 99 %)")
             errs = sc.get("count_head_errors")
             if errs:
-                lines.append(f"- count head errors: {100 * errs['error_rate_near_event']:.2f} % of the ticks within "
+                lines.append(f"- count head errors: {100 * errs['error_rate_near_event']:.3f} % of the ticks within "
                              f"+-{errs['near_event_ticks']} ticks of a true event (read early / late), "
-                             f"{100 * errs['error_rate_far_from_events']:.2f} % farther (events missed, added or "
+                             f"{100 * errs['error_rate_far_from_events']:.3f} % farther (events missed, added or "
                              f"forgotten; in {errs['streams_with_far_errors']} of {sc.get('heldout_demos')} "
                              "demonstrations)")
         drop = (meta.get("task_config") or {}).get("click_drop_frac")
