@@ -123,6 +123,9 @@ def _add_sim_encoder(sub) -> None:
     p.add_argument("--click-drop-frac", type=bounded_float(0.0, 1.0, "--click-drop-frac", lo_open=True),
                    default=None, help="button only: where a click happens, as the fraction of the switch curve's "
                                       "peak-to-valley force drop (default: the task's own; 1.0 = at the valley)")
+    p.add_argument("--short-step-frac", type=bounded_float(0.0, 1.0, "--short-step-frac"), default=None,
+                   help="share of the readout steps on the short windows (default: the task's own, "
+                        "stage2.sim_encoder.SHORT_STEP_FRAC)")
     p.add_argument("--seed", type=bounded_int(0, 2**31 - 1, "--seed"), default=d.seed)
     p.add_argument("--out", default=None, metavar="FILE",
                    help="also write the scores as JSON to FILE (refused if it exists, unless --overwrite)")
@@ -147,11 +150,12 @@ def _run_sim_encoder(args) -> int:
                       encoder_readout_steps=args.encoder_readout_steps)
     from stage2.sim_encoder import measure_sim_encoder
 
-    res = measure_sim_encoder(cfg, args.heldout, args.click_drop_frac)
+    res = measure_sim_encoder(cfg, args.heldout, args.click_drop_frac, args.short_step_frac)
     cmd = (f"python -m stage2 sim-encoder --task {args.task} --policy-hz {args.policy_hz} --demos {args.demos} "
            f"--encoder-demos {args.encoder_demos} --encoder-stage1-steps {args.encoder_stage1_steps} "
            f"--encoder-readout-steps {args.encoder_readout_steps} --heldout {args.heldout} --seed {args.seed}"
-           + (f" --click-drop-frac {args.click_drop_frac}" if args.click_drop_frac is not None else ""))
+           + (f" --click-drop-frac {args.click_drop_frac}" if args.click_drop_frac is not None else "")
+           + (f" --short-step-frac {args.short_step_frac}" if args.short_step_frac is not None else ""))
     res["command"] = cmd
     sc, errs = res["scores"], res["scores"]["count_head_errors"]
     print(f"{args.task} {args.policy_hz} Hz seed {args.seed}: count head tick accuracy "

@@ -34,9 +34,9 @@ N_COUNT = 8             # count classes of the readout (the last one meaning ">=
 _BATCH = 16             # streams per encoder call when scoring
 # share of the readout steps on the short windows, the rest on whole demonstrations. Cloth's four edges span
 # ~2500 ticks of a 1 Hz demonstration (a 1000-tick short window holds at most two), so its count memory is
-# learned on the long windows: with 0.7 its count head (256 demonstrations x 3200 steps, seed 0) lost or
-# doubled the 3rd / 4th edge of the three weakest-fabric demonstrations of 32 held out, 98.5 % tick accuracy;
-# with 0.4, 99.99 %
+# learned on the long windows: with 0.7 its count head (256 demonstrations x 3200 steps) lost or doubled the
+# 3rd / 4th edge of the three weakest-fabric demonstrations of 32 held out at seed 0 (tick accuracy 98.5 %;
+# seed 1: 99.90 %); with 0.4, 99.99 % / 99.97 %
 SHORT_STEP_FRAC = {"button": 0.7, "fries": 0.7, "cloth": 0.4}
 NEAR_EVENT_TICKS = 30   # a count-head error this close to a change of the true count is a timing error
 
@@ -200,10 +200,12 @@ def score_encoder(encoder, readout, task, train_features, n_heldout: int, seed: 
     return out
 
 
-def measure_sim_encoder(cfg, n_heldout: int, click_drop_frac: float | None = None) -> dict:
+def measure_sim_encoder(cfg, n_heldout: int, click_drop_frac: float | None = None,
+                        short_step_frac: float | None = None) -> dict:
     """Train the sim encoder of a ``stage2.config.BenchConfig`` and score it exactly as the bench does (the
     probe trained on the bench's ``cfg.n_demos`` policy demonstrations), without the policy rows.
-    `click_drop_frac` (button only) overrides where the task puts a click (``ButtonTaskConfig``). Returns the
+    `click_drop_frac` (button only) overrides where the task puts a click (``ButtonTaskConfig``),
+    `short_step_frac` the task's ``SHORT_STEP_FRAC`` for this call. Returns the
     scores (``score_encoder``) with the training info, wall-clock seconds and load averages."""
     import os
     import time
@@ -221,8 +223,14 @@ def measure_sim_encoder(cfg, n_heldout: int, click_drop_frac: float | None = Non
         from sim_tasks.button_task import ButtonTask
 
         task = ButtonTask(replace(task.cfg, click_drop_frac=click_drop_frac))
-    enc, head, info = train_sim_encoder(task, cfg.encoder_demos, cfg.encoder_stage1_steps,
-                                        cfg.encoder_readout_steps, cfg.seed)
+    saved = SHORT_STEP_FRAC[cfg.task]
+    if short_step_frac is not None:
+        SHORT_STEP_FRAC[cfg.task] = short_step_frac
+    try:
+        enc, head, info = train_sim_encoder(task, cfg.encoder_demos, cfg.encoder_stage1_steps,
+                                            cfg.encoder_readout_steps, cfg.seed)
+    finally:
+        SHORT_STEP_FRAC[cfg.task] = saved
     t_train = time.perf_counter() - t0
     features = embed_demos(record_expert_demos(task, cfg.n_demos, cfg.seed), enc)
     scores = score_encoder(enc, head, task, features, n_heldout, cfg.seed)

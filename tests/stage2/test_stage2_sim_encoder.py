@@ -81,12 +81,16 @@ def test_sim_encoder_command(tmp_path, capsys):
 
     out = tmp_path / "enc.json"
     args = ["sim-encoder", "--task", "button", "--demos", "10", "--encoder-demos", "8", "--encoder-stage1-steps",
-            "1", "--encoder-readout-steps", "2", "--heldout", "2", "--out", str(out)]
+            "1", "--encoder-readout-steps", "4", "--heldout", "2", "--short-step-frac", "0.25", "--out", str(out)]
     assert main(args) == 0
     assert "count head tick accuracy" in capsys.readouterr().out
     rep = json.loads(out.read_text())
     assert rep["command"].startswith("python -m stage2 sim-encoder --task button --policy-hz 1")
     assert 0 <= rep["scores"]["count_head_tick_accuracy"] <= 1
     assert len(rep["scores"]["count_head_errors"]["errors_far_per_stream"]) == 2
+    from stage2.sim_encoder import SHORT_STEP_FRAC
+
+    assert rep["train_config"]["short_window_steps"] == 1 and SHORT_STEP_FRAC["button"] == 0.7   # restored
+    assert rep["click_drop_frac"] == 0.5
     assert main(args) == 3                                   # an earlier result is not overwritten
     assert "exists" in capsys.readouterr().err
