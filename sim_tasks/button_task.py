@@ -28,10 +28,10 @@ collapse, where the force falls steeply, so the force trace itself fixes the tic
 it then as a fall from the peak well above the sensor noise (the smallest half-drop, cherry_mx_green at force
 scale 1, is 0.055 N against ~0.01 N noise). The valley, where the collapse ends, is a broad flat minimum on many
 curves (0.1-0.5 mm within 5 % of its force: 10-50 ticks of a 1 Hz descent), so its tick is not observable
-through the noise; labelling the click there put 2.4 % of a 1 Hz encoder's count ticks wrong, a third of them
-whole clicks missed or forgotten, against 0.9 %, all within +-16 ticks of a click, at half the drop (32
-held-out demonstrations, one encoder seed each). The click happens 0.22-0.85 mm past the peak (0.25-1.64 mm at
-the valley).
+through the noise. Labelled at the valley, a 1 Hz encoder's count head scored 97.6 / 98.2 % per tick on 32
+held-out demonstrations (two seeds; 0.8 / 0.3 % of the ticks wrong far from any click: counts that fell back
+or rose early), at half the drop 99.07 / 99.05 %, every error within 30 ticks of a click
+(``reports/stage2_sim_encoder``). The click happens 0.22-0.85 mm past the peak (0.25-1.64 mm at the valley).
 
 No aliasing a policy cannot solve: the camera feature carries an "arm over a button" flag, what a camera
 looking at the fingertip and the panel shows (the fingertip's shadow centred on a button). Without it a
