@@ -8,7 +8,6 @@ import pytest
 
 from tacbase.atomic_output import read_manifest
 from tacmamba.cli import main
-from tacmamba.training_cli import FINETUNE_LR
 from tacmamba.recording_training import (
     TrainingRecording,
     contact_pieces,
@@ -17,6 +16,7 @@ from tacmamba.recording_training import (
     splice_pool,
     split_by_episode,
 )
+from tacmamba.training_cli import FINETUNE_LR
 
 STEPS = ["--stage1-steps", "2", "--readout-steps", "3", "--short-steps", "2", "--episodes", "6", "--quiet"]
 
@@ -195,3 +195,22 @@ def test_generate_presses_picks_the_press_process(tmp_path):
         assert read_manifest(out)["presses"] == presses
         forces[presses] = np.load(out / "episode_000000.npz")["force_N"]
     assert not np.array_equal(forces["diverse"], forces["narrow"])
+
+
+def test_recording_benchmark_variants_parse_and_seed_summary():
+    import importlib.util
+    from pathlib import Path
+
+    from tacmamba.cli import build_parser
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "recording_training.py"
+    spec = importlib.util.spec_from_file_location("recording_training_bench", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    for flags in bench.ALL_VARIANTS.values():
+        if flags is not None:
+            build_parser().parse_args(["train", "--data", "D", "--out", "O", *flags])
+    text = bench._seed_summary({"a@seed0": {"variant": "a", "seed": 0, "test_accuracy": 0.9},
+                                "a@seed1": {"variant": "a", "seed": 1, "test_accuracy": 0.8},
+                                "b": {"variant": "b", "seed": None, "test_accuracy": 0.5}})
+    assert "| a | 0.8500 | 0.8000 | seed 0: 0.9000, seed 1: 0.8000 |" in text and "| b |" not in text
