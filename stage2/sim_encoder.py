@@ -78,13 +78,14 @@ def sim_pools(demos: ExpertDemos, seed: int) -> tuple[Pool, Pool]:
     return short, long
 
 
-def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int, seed: int):
+def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int, seed: int,
+                      short_step_frac: float | None = None):
     """(frozen encoder, readout head, training log): Stage 1 + readout on `n_demos` expert demonstrations of
     `task` (recording seed ``seed + 100``, disjoint from the policy's demonstrations and the evaluation)."""
     demos = record_expert_demos(task, n_demos, seed + 100)
     short, long = sim_pools(demos, seed)
     L = long.force.shape[1]
-    cfg = sim_train_config(task.name, short, long, stage1_steps, readout_steps, seed)
+    cfg = sim_train_config(task.name, short, long, stage1_steps, readout_steps, seed, short_step_frac)
     res = train(cfg, progress=False, pools=(short, long))
     enc = res.model.eval()
     for p in enc.parameters():
@@ -97,17 +98,18 @@ def train_sim_encoder(task, n_demos: int, stage1_steps: int, readout_steps: int,
 
 
 def sim_train_config(task_name: str, short: Pool, long: Pool, stage1_steps: int, readout_steps: int,
-                     seed: int) -> TrainConfig:
+                     seed: int, short_step_frac: float | None = None) -> TrainConfig:
     """The recipe for `short` / `long` (``sim_pools``): long windows = whole demonstrations (the count memory
-    must span one), ``SHORT_STEP_FRAC`` of the readout steps on the short windows, no augmentation (module
-    docstring)."""
+    must span one), `short_step_frac` (default: the task's ``SHORT_STEP_FRAC``) of the readout steps on the
+    short windows, no augmentation (module docstring)."""
+    frac = SHORT_STEP_FRAC[task_name] if short_step_frac is None else short_step_frac
     L = long.force.shape[1]
     # measured on 32 held-out fries demonstrations (800 readout steps, 96 demonstrations): count-head tick
     # accuracy 79.5 % with the augmentation, 91.8 % without
     return TrainConfig(task=task_name, window_ticks=max(500, L), short_window_ticks=max(500, short.force.shape[1]),
                        n_short_episodes=len(short), n_train_episodes=len(long),
                        stage1_steps=stage1_steps, stage2_steps=readout_steps,
-                       short_steps=int(round(SHORT_STEP_FRAC[task_name] * readout_steps)), n_count=N_COUNT,
+                       short_steps=int(round(frac * readout_steps)), n_count=N_COUNT,
                        seed=seed,
                        eval_ticks=max(500, min(L, 5000)), use_augmentation=False)
 
@@ -205,7 +207,7 @@ def measure_sim_encoder(cfg, n_heldout: int, click_drop_frac: float | None = Non
     """Train the sim encoder of a ``stage2.config.BenchConfig`` and score it exactly as the bench does (the
     probe trained on the bench's ``cfg.n_demos`` policy demonstrations), without the policy rows.
     `click_drop_frac` (button only) overrides where the task puts a click (``ButtonTaskConfig``),
-    `short_step_frac` the task's ``SHORT_STEP_FRAC`` for this call. Returns the
+    `short_step_frac` the task's ``SHORT_STEP_FRAC``. Returns the
     scores (``score_encoder``) with the training info, wall-clock seconds and load averages."""
     import os
     import time
@@ -223,14 +225,8 @@ def measure_sim_encoder(cfg, n_heldout: int, click_drop_frac: float | None = Non
         from sim_tasks.button_task import ButtonTask
 
         task = ButtonTask(replace(task.cfg, click_drop_frac=click_drop_frac))
-    saved = SHORT_STEP_FRAC[cfg.task]
-    if short_step_frac is not None:
-        SHORT_STEP_FRAC[cfg.task] = short_step_frac
-    try:
-        enc, head, info = train_sim_encoder(task, cfg.encoder_demos, cfg.encoder_stage1_steps,
-                                            cfg.encoder_readout_steps, cfg.seed)
-    finally:
-        SHORT_STEP_FRAC[cfg.task] = saved
+    enc, head, info = train_sim_encoder(task, cfg.encoder_demos, cfg.encoder_stage1_steps,
+                                        cfg.encoder_readout_steps, cfg.seed, short_step_frac)
     t_train = time.perf_counter() - t0
     features = embed_demos(record_expert_demos(task, cfg.n_demos, cfg.seed), enc)
     scores = score_encoder(enc, head, task, features, n_heldout, cfg.seed)

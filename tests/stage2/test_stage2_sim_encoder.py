@@ -90,7 +90,7 @@ def test_sim_encoder_command(tmp_path, capsys):
     assert len(rep["scores"]["count_head_errors"]["errors_far_per_stream"]) == 2
     from stage2.sim_encoder import SHORT_STEP_FRAC
 
-    assert rep["train_config"]["short_window_steps"] == 1 and SHORT_STEP_FRAC["button"] == 0.7   # restored
+    assert rep["train_config"]["short_window_steps"] == 1 and SHORT_STEP_FRAC["button"] == 0.7   # the default untouched
     assert rep["click_drop_frac"] == 0.5
     assert main(args) == 3                                   # an earlier result is not overwritten
     assert "exists" in capsys.readouterr().err
