@@ -408,6 +408,12 @@ def cases() -> list[Case]:
              expect_exit=(2, 3)),
         Case("stage2 bench: width not a multiple of 4", ("stage2", "bench", "--task", "button", "--width", "6",
              "--out", "{dir}/s2"), expect_exit=(2, 3)),
+        Case("stage2 sim-encoder: --click-drop-frac 0", ("stage2", "sim-encoder", "--task", "button",
+             "--click-drop-frac", "0"), expect_exit=(2, 3)),
+        Case("stage2 sim-encoder: --click-drop-frac on fries", ("stage2", "sim-encoder", "--task", "fries",
+             "--click-drop-frac", "0.5"), expect_exit=(2, 3)),
+        Case("stage2 sim-encoder: --out exists", ("stage2", "sim-encoder", "--task", "button", "--out",
+             "{dir}/earlier.json"), _text("earlier.json", "{}"), expect_exit=(2, 3)),
         Case("demo: -1 seconds", ("tacmamba", "demo", "--seconds", "-1"), expect_exit=(2, 3)),
     ]
     return out
