@@ -11,7 +11,7 @@ split's training switches, with the named change, and scores it on every split o
   1000-tick windows from 256 episodes, 100 on 3000-tick windows from 32 episodes), 8 test episodes of 5000 ticks
   per split: differences of a few points are within the noise of 8 test episodes.
 * ``--budget default`` (OUT reports/generalization_ablation_default): the default recipe of ``tacmamba train
-  --task button`` (its ``default`` row is the shipped checkpoint's recipe), 32 test episodes per split.
+  --task button`` (the ``default`` row: that recipe as it trains today), 32 test episodes per split.
 
 Each row writes ROW/generalization.json under OUT/rows/ (kept: --only re-runs the named rows); the table is
 OUT/ablation.md and OUT/ablation.json.
