@@ -24,6 +24,16 @@ def _steps(text: str) -> tuple[int, ...]:
     return steps
 
 
+def _add_encoder_recipe(p, d: BenchConfig) -> None:
+    """The sim encoder's training budget, shared by `bench` and `sim-encoder` so both train the same encoder."""
+    p.add_argument("--encoder-demos", type=bounded_int(8, MAX_DEMOS, "--encoder-demos"), default=d.encoder_demos,
+                   help=f"expert demonstrations the encoder trains on (default {d.encoder_demos})")
+    p.add_argument("--encoder-stage1-steps", type=bounded_int(0, 100_000, "--encoder-stage1-steps"),
+                   default=d.encoder_stage1_steps, help=f"Stage-1 steps (default {d.encoder_stage1_steps})")
+    p.add_argument("--encoder-readout-steps", type=bounded_int(0, 100_000, "--encoder-readout-steps"),
+                   default=d.encoder_readout_steps, help=f"readout steps (default {d.encoder_readout_steps})")
+
+
 def _add_bench(sub) -> None:
     d = BenchConfig()
     p = sub.add_parser("bench", help="train and evaluate the stand-in VLA (true-state, vision-only, tactile "
@@ -41,12 +51,7 @@ def _add_bench(sub) -> None:
     p.add_argument("--encoder", choices=ENCODER_SOURCES, default=d.encoder,
                    help="without --checkpoint: 'sim' trains Stage 1 + readout on the simulator's own force streams "
                         "(default), 'random' keeps a seeded random initialisation")
-    p.add_argument("--encoder-demos", type=bounded_int(8, MAX_DEMOS, "--encoder-demos"), default=d.encoder_demos,
-                   help=f"expert demonstrations the encoder trains on (default {d.encoder_demos})")
-    p.add_argument("--encoder-stage1-steps", type=bounded_int(0, 100_000, "--encoder-stage1-steps"),
-                   default=d.encoder_stage1_steps, help=f"Stage-1 steps (default {d.encoder_stage1_steps})")
-    p.add_argument("--encoder-readout-steps", type=bounded_int(0, 100_000, "--encoder-readout-steps"),
-                   default=d.encoder_readout_steps, help=f"readout steps (default {d.encoder_readout_steps})")
+    _add_encoder_recipe(p, d)
     p.add_argument("--policy-hz", type=int, choices=POLICY_HZ, default=d.policy_hz,
                    help="policy decisions per second: 1 = one 100-tick action chunk per decision (the paper's "
                         f"System 2), 10 = 10 ticks (default {d.policy_hz})")
@@ -112,12 +117,7 @@ def _add_sim_encoder(sub) -> None:
                    help=f"policy decisions per second of the recorded demonstrations (default {d.policy_hz})")
     p.add_argument("--demos", type=bounded_int(10, MAX_DEMOS, "--demos"), default=d.n_demos,
                    help=f"policy demonstrations the probe trains on (default {d.n_demos}, as the bench)")
-    p.add_argument("--encoder-demos", type=bounded_int(8, MAX_DEMOS, "--encoder-demos"), default=d.encoder_demos,
-                   help=f"expert demonstrations the encoder trains on (default {d.encoder_demos})")
-    p.add_argument("--encoder-stage1-steps", type=bounded_int(0, 100_000, "--encoder-stage1-steps"),
-                   default=d.encoder_stage1_steps, help=f"Stage-1 steps (default {d.encoder_stage1_steps})")
-    p.add_argument("--encoder-readout-steps", type=bounded_int(0, 100_000, "--encoder-readout-steps"),
-                   default=d.encoder_readout_steps, help=f"readout steps (default {d.encoder_readout_steps})")
+    _add_encoder_recipe(p, d)
     p.add_argument("--heldout", type=bounded_int(1, MAX_DEMOS, "--heldout"), default=HELDOUT_DEMOS,
                    help=f"held-out demonstrations scored (default {HELDOUT_DEMOS}, as the bench)")
     p.add_argument("--click-drop-frac", type=bounded_float(0.0, 1.0, "--click-drop-frac", lo_open=True),
