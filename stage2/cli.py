@@ -144,7 +144,7 @@ def _run_sim_encoder(args) -> int:
     if out is not None:
         if out.exists() and not args.overwrite:
             raise Stage2Error(f"{out}: exists (pass --overwrite to replace it)")
-        check_writable_dir(out.parent if str(out.parent) else Path("."))
+        check_writable_dir(out.parent)
     cfg = BenchConfig(task=args.task, n_demos=args.demos, seed=args.seed, policy_hz=args.policy_hz,
                       encoder_demos=args.encoder_demos, encoder_stage1_steps=args.encoder_stage1_steps,
                       encoder_readout_steps=args.encoder_readout_steps)

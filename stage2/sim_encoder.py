@@ -218,13 +218,8 @@ def measure_sim_encoder(cfg, n_heldout: int, click_drop_frac: float | None = Non
     t0 = time.perf_counter()
     load_start = os.getloadavg()
     torch.set_num_threads(1)
-    task = make_task(cfg.task, cfg.max_steps, cfg.policy_hz)
-    if click_drop_frac is not None:
-        from dataclasses import replace
-
-        from sim_tasks.button_task import ButtonTask
-
-        task = ButtonTask(replace(task.cfg, click_drop_frac=click_drop_frac))
+    task = make_task(cfg.task, cfg.max_steps, cfg.policy_hz,
+                     **({} if click_drop_frac is None else {"click_drop_frac": click_drop_frac}))
     enc, head, info = train_sim_encoder(task, cfg.encoder_demos, cfg.encoder_stage1_steps,
                                         cfg.encoder_readout_steps, cfg.seed, short_step_frac)
     t_train = time.perf_counter() - t0

@@ -261,3 +261,9 @@ def test_click_label_is_causal_at_half_the_drop():
             assert int(np.argmax(force[b, st:k + 1])) < k - st   # after the peak
             n_clicks += 1
     assert n_clicks == 3 * task.B
+
+
+def test_make_task_passes_config_fields_and_names_unknown_ones():
+    assert make_task("button", policy_hz=1, click_drop_frac=1.0).cfg.click_drop_frac == 1.0
+    with pytest.raises(SimTaskError, match="unknown config field.*click_drop_frac"):
+        make_task("fries", policy_hz=1, click_drop_frac=0.5)
