@@ -1,6 +1,6 @@
 """Which change makes the encoder count the click: an ablation on the bench-generalization splits.
 
-    python benchmarks/generalization_ablation.py [--budget reduced|default] [--out DIR] [--only NAME ...]
+    python benchmarks/generalization_ablation.py [--budget reduced|previous|default] [--out DIR] [--only NAME ...]
                                                   [--overwrite] [--table-only]
 
 Every row trains TacMamba (d_model 16, 2 layers, the recipe's defaults otherwise) on the leave-switches-out
@@ -10,8 +10,13 @@ split's training switches, with the named change, and scores it on every split o
 * ``--budget reduced`` (OUT reports/generalization_ablation): Stage 1 20 steps, 1000 readout steps (900 on
   1000-tick windows from 256 episodes, 100 on 3000-tick windows from 32 episodes), 8 test episodes of 5000 ticks
   per split: differences of a few points are within the noise of 8 test episodes.
-* ``--budget default`` (OUT reports/generalization_ablation_default): the default recipe of ``tacmamba train
+* ``--budget default`` (OUT reports/generalization_ablation_warp): the default recipe of ``tacmamba train
   --task button`` (the ``default`` row: that recipe as it trains today), 32 test episodes per split.
+* ``--budget previous`` (OUT reports/generalization_ablation_default): the recipe before the switch warp (measured
+  switch curves only, 1800 readout steps of which 1500 short), 32 test episodes; its rows were run when it was
+  the default (their commands say ``--budget default``).
+
+A row's "(not X)" names the value of the budget's recipe it changes.
 
 Each row writes ROW/generalization.json under OUT/rows/ (kept: --only re-runs the named rows); the table is
 OUT/ablation.md and OUT/ablation.json.
@@ -31,7 +36,9 @@ sys.path.insert(0, str(ROOT))
 BUDGETS = {   # name: (TrainConfig overrides under every row, test episodes per split, default OUT)
     "reduced": ({"stage1_steps": 20, "short_steps": 900, "stage2_steps": 1000, "window_ticks": 3000,
                  "n_train_episodes": 32, "n_short_episodes": 256}, 8, "reports/generalization_ablation"),
-    "default": ({}, 32, "reports/generalization_ablation_default"),
+    "previous": ({"switch_warp_fraction": 0.0, "short_steps": 1500, "stage2_steps": 1800}, 32,
+                 "reports/generalization_ablation_default"),
+    "default": ({}, 32, "reports/generalization_ablation_warp"),
 }
 ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
     "narrow_classic": ("earlier generator (tactile presses at 15-35 mm/s, one sensor) + classic augmentation",
@@ -46,6 +53,11 @@ ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
     "click_weight_3": ("default, click-event loss weight 3 (not 1)", {"click_loss_weight": 3.0}),
     "default": ("the default recipe", {}),
     "seed_1": ("default, training seed 1 (not 0)", {"seed": 1}),
+    "seed_2": ("default, training seed 2 (not 0)", {"seed": 2}),
+    "no_switch_warp": ("default, the measured switch curves only (switch warp fraction 0, not 0.75)",
+                       {"switch_warp_fraction": 0.0}),
+    "steps_1800": ("default, 1800 readout steps, 1500 of them on short windows (not 3600 / 3000)",
+                   {"short_steps": 1500, "stage2_steps": 1800}),
     "d_state_16": ("default, SSM state size N = 16 (not 8)", {"d_state": 16}),
     "d_model_32": ("default, d_model 32 (not 16)", {"d_model": 32}),
     "no_phase_loss": ("default, phase loss weight 0 (not 0.3)", {"phase_loss_weight": 0.0}),

@@ -14,6 +14,7 @@ import torch
 from tacbase.progress import progress
 from tactile_data.augmentation import AugmentConfig, augment
 from tactile_data.phase_segmentation import segment_index, segment_phases
+from tactile_data.switch_curve_warp import SwitchWarp
 from tactile_data.task_generators import BUTTON_PRESSES, GeneratorConfig, generate_episode
 
 from .config import ConfigError
@@ -39,20 +40,23 @@ class Pool:
 
 
 def make_pool(task: str, n: int, ticks: int, seed: int, attempts_per_5000=(2, 5), desc: str | None = None,
-              quiet: bool = True, curves=None, button_presses: str = "diverse") -> Pool:
+              quiet: bool = True, curves=None, button_presses: str = "diverse",
+              switch_warp_fraction: float = 0.0) -> Pool:
     """`n` generated episodes of `ticks` 100 Hz ticks of `task` (generator seed `seed`), stacked as a :class:`Pool`.
 
     `desc` labels a progress bar (drawn only when stderr is a terminal and not `quiet`); `curves` restricts the
     generator to those switch curves (default: all it uses), e.g. a leave-switches-out training side;
-    `button_presses` names the button press process (:data:`tactile_data.task_generators.BUTTON_PRESSES`).
+    `button_presses` names the button press process (:data:`tactile_data.task_generators.BUTTON_PRESSES`);
+    `switch_warp_fraction` > 0 warps that share of the diverse process's switches (:mod:`tactile_data.switch_curve_warp`).
     """
     if int(n) < 1:
         raise ConfigError(f"make_pool: n = {n!r} episodes of {task!r}: expected at least 1 (no window to draw from)")
     if button_presses not in BUTTON_PRESSES:
         raise ConfigError(f"make_pool: button_presses = {button_presses!r}: expected one of {BUTTON_PRESSES}")
     rng = np.random.default_rng(seed)
+    warp = SwitchWarp(fraction=switch_warp_fraction) if switch_warp_fraction > 0 else None
     gcfg = GeneratorConfig(task=task, length_ticks=ticks, attempts_per_5000=tuple(attempts_per_5000),
-                           button_presses=button_presses)
+                           button_presses=button_presses, switch_warp=warp)
     xs, cs, ps, ss = [], [], [], []
     for _ in progress(range(n), desc=desc, quiet=quiet or desc is None):
         ep = generate_episode(gcfg, rng, curves)
@@ -68,9 +72,10 @@ def make_pools(cfg, quiet: bool = True, curves=None) -> tuple[Pool, Pool]:
     (Stage 1 and the first readout steps) and long windows of the evaluation's length; `curves` as in make_pool."""
     short = make_pool(cfg.task, cfg.n_short_episodes, cfg.short_window_ticks, SHORT_POOL_SEED,
                       cfg.short_attempts_per_5000, desc="short training windows", quiet=quiet, curves=curves,
-                      button_presses=cfg.button_presses)
+                      button_presses=cfg.button_presses, switch_warp_fraction=cfg.switch_warp_fraction)
     long = make_pool(cfg.task, cfg.n_train_episodes, cfg.window_ticks, LONG_POOL_SEED, cfg.train_attempts_per_5000,
-                     desc="long training windows", quiet=quiet, curves=curves, button_presses=cfg.button_presses)
+                     desc="long training windows", quiet=quiet, curves=curves, button_presses=cfg.button_presses,
+                     switch_warp_fraction=cfg.switch_warp_fraction)
     return short, long
 
 

@@ -32,6 +32,8 @@ DATA_CREDIT = (
 DATA_DIR_ENV = "TACMAMBA_SWITCH_CURVES"
 
 _GF_TO_N = 0.00980665
+# the README's class rule ignores the preload below 10 gf when it looks for the bump's drop
+CLASS_FLOOR_N = 10 * _GF_TO_N
 #: grid step of the resampled F(d) profiles [mm]; the raw displacement resolution is 0.005 mm.
 GRID_STEP_MM = 0.01
 
@@ -116,7 +118,7 @@ def _build_curve(meta: dict, force_N: np.ndarray, disp_mm: np.ndarray) -> Switch
     dr = disp_mm[ipe: ire + 1] - d0
     rel = _binned_profile(np.clip(dr, 0.0, travel), f[ipe: ire + 1], grid)
     rel = np.minimum(rel, press)  # hysteresis: the up-stroke never pushes harder than the down-stroke
-    frac, ip, iv = bump_statistics(press, min_running_max=10 * _GF_TO_N)
+    frac, ip, iv = bump_statistics(press, min_running_max=CLASS_FLOOR_N)
     # bottom-out stiffness from the last 0.05 mm (the tester turns around at a force limit)
     n = max(2, int(round(0.05 / GRID_STEP_MM)))
     k_bot = float((press[-1] - press[-n]) / (grid[-1] - grid[-n]))

@@ -32,6 +32,7 @@ from .button_presses import ButtonPressRanges, button_stroke, episode_sensor
 from .click_model import PHASE_FREE, PHASE_HOLD, PHASE_LOADING, PHASE_UNLOADING, press_profile
 from .errors import TactileDataError
 from .sensor_model import SensorConfig, apply_sensor
+from .switch_curve_warp import SwitchWarp, warp_switch_curve
 from .switch_curves import SwitchCurve, click_curves
 from .switch_splits import labelled_curves
 
@@ -56,6 +57,9 @@ class GeneratorConfig:
     # (TrainConfig.button_presses)
     button_presses: str = "narrow"
     button_ranges: ButtonPressRanges = field(default_factory=ButtonPressRanges)   # of the diverse process
+    # the diverse process's per-episode switch warp (new switches from the measured ones): training turns it on
+    # (TrainConfig.switch_warp_fraction); None keeps every generated switch a measured one
+    switch_warp: SwitchWarp | None = None
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -280,6 +284,9 @@ def generate_episode(cfg: GeneratorConfig, rng: np.random.Generator,
         # one tactile and one linear button per episode, as on a panel a finger works through
         tac = tactile[int(rng.integers(len(tactile)))] if tactile else None
         lin = linear[int(rng.integers(len(linear)))] if linear else None
+        if cfg.switch_warp is not None:
+            tac = warp_switch_curve(tac, rng, cfg.switch_warp) if tac is not None else None
+            lin = warp_switch_curve(lin, rng, cfg.switch_warp) if lin is not None else None
         events = [_diverse_button_event(rng, cfg.button_ranges, tac, lin) for _ in range(n_att)]
         sensor = episode_sensor(rng, cfg.button_ranges, cfg.sensor)
     else:
