@@ -1,6 +1,6 @@
 """Which change makes the encoder count the click: an ablation on the bench-generalization splits.
 
-    python benchmarks/generalization_ablation.py [--budget reduced|previous|default] [--out DIR] [--only NAME ...]
+    python benchmarks/generalization_ablation.py [--budget reduced|default] [--out DIR] [--only NAME ...]
                                                   [--overwrite] [--table-only]
 
 Every row trains TacMamba (d_model 16, 2 layers, the recipe's defaults otherwise) on the leave-switches-out
@@ -10,11 +10,8 @@ split's training switches, with the named change, and scores it on every split o
 * ``--budget reduced`` (OUT reports/generalization_ablation): Stage 1 20 steps, 1000 readout steps (900 on
   1000-tick windows from 256 episodes, 100 on 3000-tick windows from 32 episodes), 8 test episodes of 5000 ticks
   per split: differences of a few points are within the noise of 8 test episodes.
-* ``--budget default`` (OUT reports/generalization_ablation_warp): the default recipe of ``tacmamba train
+* ``--budget default`` (OUT reports/generalization_ablation_default): the default recipe of ``tacmamba train
   --task button`` (the ``default`` row: that recipe as it trains today), 32 test episodes per split.
-* ``--budget previous`` (OUT reports/generalization_ablation_default): the recipe before the switch warp (measured
-  switch curves only, 1800 readout steps of which 1500 short), 32 test episodes; its rows were run when it was
-  the default (their commands say ``--budget default``).
 
 A row's "(not X)" names the value of the budget's recipe it changes.
 
@@ -36,9 +33,7 @@ sys.path.insert(0, str(ROOT))
 BUDGETS = {   # name: (TrainConfig overrides under every row, test episodes per split, default OUT)
     "reduced": ({"stage1_steps": 20, "short_steps": 900, "stage2_steps": 1000, "window_ticks": 3000,
                  "n_train_episodes": 32, "n_short_episodes": 256}, 8, "reports/generalization_ablation"),
-    "previous": ({"switch_warp_fraction": 0.0, "short_steps": 1500, "stage2_steps": 1800}, 32,
-                 "reports/generalization_ablation_default"),
-    "default": ({}, 32, "reports/generalization_ablation_warp"),
+    "default": ({}, 32, "reports/generalization_ablation_default"),
 }
 ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
     "narrow_classic": ("earlier generator (tactile presses at 15-35 mm/s, one sensor) + classic augmentation",
@@ -54,10 +49,18 @@ ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
     "default": ("the default recipe", {}),
     "seed_1": ("default, training seed 1 (not 0)", {"seed": 1}),
     "seed_2": ("default, training seed 2 (not 0)", {"seed": 2}),
-    "no_switch_warp": ("default, the measured switch curves only (switch warp fraction 0, not 0.75)",
-                       {"switch_warp_fraction": 0.0}),
-    "steps_1800": ("default, 1800 readout steps, 1500 of them on short windows (not 3600 / 3000)",
-                   {"short_steps": 1500, "stage2_steps": 1800}),
+    "switch_warp": ("default, 75% of the training switches warped (tactile_data.switch_curve_warp; not 0)",
+                    {"switch_warp_fraction": 0.75}),
+    "steps_3600": ("default, 3600 readout steps, 3000 of them on short windows (not 1800 / 1500)",
+                   {"short_steps": 3000, "stage2_steps": 3600}),
+    "switch_warp_steps_3600": ("switch warp and 3600 readout steps (3000 short)",
+                               {"switch_warp_fraction": 0.75, "short_steps": 3000, "stage2_steps": 3600}),
+    "switch_warp_steps_3600_seed_1": ("switch warp and 3600 readout steps, training seed 1",
+                                      {"switch_warp_fraction": 0.75, "short_steps": 3000, "stage2_steps": 3600,
+                                       "seed": 1}),
+    "switch_warp_steps_3600_seed_2": ("switch warp and 3600 readout steps, training seed 2",
+                                      {"switch_warp_fraction": 0.75, "short_steps": 3000, "stage2_steps": 3600,
+                                       "seed": 2}),
     "d_state_16": ("default, SSM state size N = 16 (not 8)", {"d_state": 16}),
     "d_model_32": ("default, d_model 32 (not 16)", {"d_model": 32}),
     "no_phase_loss": ("default, phase loss weight 0 (not 0.3)", {"phase_loss_weight": 0.0}),

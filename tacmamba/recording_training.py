@@ -49,10 +49,6 @@ STAGE1_ONLY_KIND = "tacmamba-stage1"    # checkpoint kind of a run without label
 # Stage-1 steps of a recordings run when --stage1-steps is not given: on a user's folder most of the data is
 # unlabelled, and Stage 1 is what learns from it (the generated-task recipe's 20 steps barely start it).
 RECORDING_STAGE1_STEPS = 300
-# readout steps of a recordings run (all / on short windows) when not given: a fine-tune on a few labelled
-# recordings, measured at this budget (benchmarks/recording_training.py: doubling it gained nothing)
-RECORDING_READOUT_STEPS = 1800
-RECORDING_SHORT_STEPS = 1500
 _POOL_SEEDS = {"stage1": 11, "readout_short": 12, "readout_long": 13}
 MAX_REST_MARGIN_TICKS = 150     # rest kept on either side of a spliced contact: at most 1.5 s
 JOIN_LEVEL_TICKS = 5            # a piece's rest level at a join: the median of this many ticks

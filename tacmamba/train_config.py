@@ -60,14 +60,11 @@ class TrainConfig:
     short_window_ticks: int = 1000
     short_attempts_per_5000: tuple[int, int] = (15, 30)
     n_short_episodes: int = 512
-    # readout budget: with the switch warp the 1800 steps (1500 short) of the earlier recipe underfit (82.9 / 86.3 %
-    # leave-switches-out per-tick, seeds 0 / 1) and twice the steps learn the warped switches (see
-    # reports/generalization_ablation_warp); 4x larger batches at that length added nothing in 2.7x the time
-    short_steps: int = 3000
+    short_steps: int = 1500
     batch_size: int = 4
     long_batch_size: int = 2             # batch of the long-window readout steps (0 = batch_size)
     stage1_steps: int = 20
-    stage2_steps: int = 3600             # readout steps in all (short_steps of them on short windows)
+    stage2_steps: int = 1800             # readout steps in all (short_steps of them on short windows)
     lr: float = 1e-2                     # 5e-3 left one of two seeds counting overshoots / failed presses
     lr_final_frac: float = 0.1           # cosine decay of the readout-stage learning rate to lr * this
     pairs_per_class: int = 16
@@ -92,8 +89,10 @@ class TrainConfig:
     # the button press process of the generated episodes (tactile_data.task_generators.BUTTON_PRESSES)
     button_presses: str = "diverse"
     # share of the diverse process's training switches drawn as warped copies of the measured curves (new
-    # travels, bump positions and drop depths: tactile_data.switch_curve_warp); 0 = the measured curves only
-    switch_warp_fraction: float = 0.75
+    # travels, bump positions and drop depths: tactile_data.switch_curve_warp); 0 = the measured curves only.
+    # Off: with 0.75, at 1800 or 3600 readout steps, 3 seeds, it did not raise leave-switches-out accuracy beyond
+    # the run-to-run spread (reports/generalization_ablation_default, rows switch_warp*)
+    switch_warp_fraction: float = 0.0
     seed: int = 0
     eval_episodes: int = 16
     eval_ticks: int = 5000
@@ -222,8 +221,6 @@ class TrainConfig:
         if unknown:
             raise ConfigError(f"TrainConfig: unknown field(s) {unknown}")
         d = dict(d)
-        # a checkpoint written before the switch warp existed was trained on the measured curves only
-        d.setdefault("switch_warp_fraction", 0.0)
         try:
             d["baseline_kwargs"] = tuple(tuple(kv) for kv in d.get("baseline_kwargs", ()))
             for k in ("train_attempts_per_5000", "short_attempts_per_5000"):

@@ -119,8 +119,7 @@ def run_train(args) -> int:
     import torch
 
     from .config import ConfigError
-    from .recording_training import (RECORDING_READOUT_STEPS, RECORDING_SHORT_STEPS, RECORDING_STAGE1_STEPS,
-                                     fit_config, load_training_folder, split_by_episode)
+    from .recording_training import RECORDING_STAGE1_STEPS, fit_config, load_training_folder, split_by_episode
     from .train_config import TrainConfig, with_overrides
     from .training_checkpoint import resume_state
 
@@ -145,9 +144,8 @@ def run_train(args) -> int:
               f"readout step {resume['stage2_step']}")
     else:
         base = TrainConfig(task=args.task or "button")
-        if args.data is not None:
-            base = with_overrides(base, stage1_steps=RECORDING_STAGE1_STEPS, stage2_steps=RECORDING_READOUT_STEPS,
-                                  short_steps=RECORDING_SHORT_STEPS)
+        if args.data is not None and args.stage1_steps is None:
+            base = with_overrides(base, stage1_steps=RECORDING_STAGE1_STEPS)
         cfg = with_overrides(base, stage1_steps=args.stage1_steps,
                              stage2_steps=args.readout_steps, window_ticks=args.window,
                              n_train_episodes=args.episodes, n_short_episodes=args.episodes,

@@ -151,10 +151,7 @@ def test_fuzzed_checkpoint_bytes_give_checkpoint_errors_only(saved, tmp_path, da
 
 def test_train_config_switch_warp_field():
     from tacmamba.train_config import TrainConfig
-    assert TrainConfig().switch_warp_fraction == 0.75
-    # a checkpoint's recipe from before the warp existed trained on the measured curves only
-    old = TrainConfig().to_dict()
-    del old["switch_warp_fraction"]
-    assert TrainConfig.from_dict(old).switch_warp_fraction == 0.0
+    assert TrainConfig().switch_warp_fraction == 0.0
+    assert TrainConfig.from_dict({**TrainConfig().to_dict(), "switch_warp_fraction": 0.75}).switch_warp_fraction == 0.75
     with pytest.raises(ConfigError, match="switch_warp_fraction"):
         TrainConfig(switch_warp_fraction=2.0)
