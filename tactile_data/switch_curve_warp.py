@@ -17,6 +17,10 @@ what makes a press a click or not:
 The bump statistics (drop fraction, peak and valley displacement: where the click label falls) are recomputed
 from the warped press curve with the data's class rule, as for a measured curve. A warp that would leave a tactile
 curve with a drop under ``min_drop_frac`` (no longer a tactile switch by any reading) returns the curve unwarped.
+
+Measured (``benchmarks/generalization_ablation.py --budget default``, rows ``switch_warp*``): warping 75 % of the
+training switches did not move leave-switches-out accuracy beyond the run-to-run spread of three training seeds, at
+the default readout budget or at twice it, so training leaves it off (``TrainConfig.switch_warp_fraction``).
 """
 
 from __future__ import annotations
