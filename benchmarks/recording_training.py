@@ -21,7 +21,8 @@ held-out line. Variants, each one `python -m tacmamba train --data` run on the s
 * ``shipped_checkpoint_untrained``: the shipped checkpoint scored as it is (what the fine-tune adds);
 * fine-tune recipes with explicit flags (so their meaning does not move with the defaults), not run unless named in
   ``--variants``: ``init_sN_lrX`` = ``--init default --stage1-steps N --lr X`` (``s0``: no Stage 1, the readout
-  stage only); ``_r3600``: 3600 readout steps (3300 on the short windows) instead of 1800 (1500).
+  stage only); ``_r3600``: 3600 readout steps (3300 on the short windows) instead of 1800 (1500);
+  ``init_head_only``: ``--init default --stage1-steps 0 --frozen-encoder`` (only the readout head fine-tunes).
 
 ``--seeds 0,1`` runs every trained variant once per training seed (``train --seed``: the held-out split, the
 windows and the initialisation of what is not loaded); results are keyed ``variant@seedS`` and the markdown adds a
@@ -73,6 +74,9 @@ FINETUNE_VARIANTS = {
     "init_s300_lr5e-5": ["--init", "default", "--stage1-steps", "300", "--lr", "5e-5"],
     "init_s300_lr2e-4": ["--init", "default", "--stage1-steps", "300", "--lr", "2e-4"],
     "init_s600_lr1e-4": ["--init", "default", "--stage1-steps", "600", "--lr", "1e-4"],
+    # only the readout head adapts (the shipped encoder frozen, no Stage 1): 8 labelled recordings move a few
+    # hundred head weights instead of the whole encoder
+    "init_head_only": ["--init", "default", "--stage1-steps", "0", "--frozen-encoder"],
     # twice the readout steps, the extra ones on the short spliced windows
     "init_s300_lr1e-4_r3600": ["--init", "default", "--stage1-steps", "300", "--lr", "1e-4",
                                "--readout-steps", "3600", "--short-steps", "3300"],
@@ -170,7 +174,9 @@ def _kept_results(args) -> tuple[dict, dict | None]:
         args.unlabelled, args.labelled, args.test, args.ticks, args.train_flags, args.presses, 2 * args.data_seed + 1)
     if not same:
         raise SystemExit(f"--keep-others: {path} was measured on other folder sizes or train flags")
-    return ({k: dict(v, kept_from_earlier_run=True) for k, v in old.get("variants", {}).items()
+    # a kept variant keeps the provenance (commit, checkpoint hash) of the run that measured it
+    return ({k: dict(v, kept_from_earlier_run=True, provenance=v.get("provenance", old.get("provenance")))
+             for k, v in old.get("variants", {}).items()
              if k.split("@")[0] not in args.variants.split(",")}, old.get("embed"))
 
 
@@ -319,6 +325,16 @@ def _markdown(r: dict) -> str:
         text += (f"\nMeasured at git {pv['git_head'][:12]}{snap} (uncommitted recipe / generator files: "
                  f"{', '.join(pv['uncommitted_recipe_or_generator_files']) or 'none'}); `--init default` read "
                  f"tacmamba/pretrained/default.ckpt sha256 {str(pv['default_checkpoint_sha256'])[:16]}.\n")
+        earlier = {}
+        for name, v in r["variants"].items():
+            kpv = v.get("provenance") if v.get("kept_from_earlier_run") else None
+            if kpv and (kpv.get("git_head"), kpv.get("default_checkpoint_sha256")) != (
+                    pv.get("git_head"), pv.get("default_checkpoint_sha256")):
+                earlier.setdefault((kpv.get("git_head", "")[:12], str(kpv.get("default_checkpoint_sha256"))[:16]),
+                                   []).append(name)
+        for (head, sha), names in earlier.items():
+            text += (f"Kept from an earlier run, measured at git {head} with default.ckpt sha256 {sha}: "
+                     f"{', '.join(f'`{n}`' for n in names)}.\n")
     text += "\nChecks: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in r["checks"].items()) + "\n"
     for name, v in r["variants"].items():
         text += (f"\n- `{name}`: `{v['train']['command']}`" if v["train"] else
