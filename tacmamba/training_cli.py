@@ -11,7 +11,9 @@ periodic checkpoint and a manifest marked incomplete.
 (``label_count``), a held-out split by episode over the labelled ones (``--val-fraction``); the last line is
 ``heldout_accuracy=<float>`` when held-out recordings exist. Without labelled recordings the run stops after
 Stage 1 (the checkpoint then has no readout). ``--init CKPT|default`` starts from a checkpoint's weights (``default``:
-the one shipped in :mod:`tacmamba.pretrained`) and fine-tunes at ``FINETUNE_LR`` unless ``--lr`` says otherwise.
+the one shipped in :mod:`tacmamba.pretrained`) and fine-tunes at ``FINETUNE_LR`` unless ``--lr`` says otherwise;
+with ``--data`` the run then keeps whichever of the init and the fine-tuned weights scores higher on the held-out
+recordings (``--keep-last``: the fine-tuned ones), and says which.
 """
 
 from __future__ import annotations
@@ -71,6 +73,9 @@ def add_parser(subparsers) -> None:
                    help=f"Adam learning rate (default: the recipe's, or {FINETUNE_LR:g} with --init)")
     t.add_argument("--seed", type=bounded_int(0, 2**32 - 1, "--seed"), default=None)
     t.add_argument("--frozen-encoder", action="store_true", help="train only the readout on Stage-1 features")
+    t.add_argument("--keep-last", action="store_true",
+                   help="with --init and --data: keep the fine-tuned weights even when the --init checkpoint "
+                        "scores higher on the held-out recordings (by default the better of the two is kept)")
     t.add_argument("--eval-episodes", type=bounded_int(1, MAX_EVAL_EPISODES, "--eval-episodes"), default=8,
                    help="held-out 5000-tick episodes for the final accuracy")
     t.add_argument("--resume", action="store_true", help="continue the run in OUT from OUT/encoder.ckpt")
@@ -201,7 +206,8 @@ def run_train(args) -> int:
     train_s = time.perf_counter() - t0
     extra_log = {"init": str(init.path)} if init is not None else {}
     if split is not None:
-        return _finish_recordings_run(args, out, cfg, split, res, train_s, extra_log)
+        return _finish_recordings_run(args, out, cfg, split, res, train_s, extra_log,
+                                      init_weights=None if args.keep_last else weights)
     return _finish_task_run(args, out, cfg, res, train_s, extra_log)
 
 
@@ -251,7 +257,39 @@ def _finish_task_run(args, out: Path, cfg, res, train_s: float, extra_log: dict)
     return 0
 
 
-def _finish_recordings_run(args, out: Path, cfg, split, res, train_s: float, extra_log: dict) -> int:
+def _keep_better_init(cfg, split, res, ev: dict, init_weights: dict, ckpt: Path) -> dict | None:
+    """A fine-tune can lose what the --init checkpoint knew (8 labelled recordings like its own training data
+    are too few to improve it), and the held-out recordings are the only evidence the run has: when the init's
+    weights score strictly higher on them, they replace the fine-tuned ones in `res` and in `ckpt` (the run is
+    then the init checkpoint, scored on this folder). Returns the comparison (or None when it cannot be made)."""
+    import copy
+
+    import torch
+
+    from .recording_training import evaluate_recordings
+    from .training_checkpoint import save_training
+
+    if "readout" not in init_weights or ev is None or ev["accuracy"] is None:
+        return None
+    model, head, disc = copy.deepcopy(res.model), copy.deepcopy(res.readout), copy.deepcopy(res.discriminator)
+    for module, name in ((model, "model"), (head, "readout"), (disc, "discriminator")):
+        if name in init_weights:
+            module.load_state_dict(init_weights[name])
+    ev_init = evaluate_recordings(model.eval(), head.eval(), split.heldout, cfg.n_count)
+    kept = "init" if ev_init["accuracy"] is not None and ev_init["accuracy"] > ev["accuracy"] else "fine-tuned"
+    choice = {"heldout_accuracy_init": ev_init["accuracy"], "heldout_accuracy_finetuned": ev["accuracy"],
+              "kept": kept, "heldout_init": ev_init}
+    if kept == "init":
+        res.model, res.readout, res.discriminator = model, head, disc
+        # fresh optimiser states: the run is finished, a --resume has no step left to take
+        save_training(ckpt, cfg, model, disc, head, torch.optim.Adam(model.parameters()),
+                      torch.optim.Adam(head.parameters()), dict(res.log, kept_init_weights=True),
+                      cfg.stage1_steps, cfg.stage2_steps)
+    return choice
+
+
+def _finish_recordings_run(args, out: Path, cfg, split, res, train_s: float, extra_log: dict,
+                           init_weights: dict | None = None) -> int:
     from .loss_plot import plot_curves
     from .recording_training import evaluate_recordings
 
@@ -259,6 +297,11 @@ def _finish_recordings_run(args, out: Path, cfg, split, res, train_s: float, ext
     labelled = split.train_labelled
     ev = evaluate_recordings(res.model, res.readout, split.heldout, cfg.n_count) if labelled and split.heldout \
         else None
+    choice = _keep_better_init(cfg, split, res, ev, init_weights, ckpt) if init_weights is not None else None
+    if choice is not None:
+        extra_log = dict(extra_log, init_or_finetuned=choice)
+        if choice["kept"] == "init":
+            ev = choice["heldout_init"]
     log = dict(res.log, train_config=cfg.to_dict(), train_seconds=train_s, heldout=ev, **extra_log)
     atomic_write_json(out / "train_log.json", log)
     plot_curves(res.log, out / "loss_curves.png", f"TacMamba on {split.folder} (seed {cfg.seed})")
@@ -282,5 +325,10 @@ def _finish_recordings_run(args, out: Path, cfg, split, res, train_s: float, ext
               f"final count {row['pred_final_count']} (true {row['final_count']})")
     print(f"[train] held-out count accuracy over {len(ev['recordings'])} recording(s), {ev['ticks']} valid ticks: "
           f"{ev['accuracy']:.4f} (phase {ev['phase_accuracy']:.4f})")
+    if choice is not None:
+        print(f"[train] on the held-out recordings the fine-tuned weights scored {choice['heldout_accuracy_finetuned']:.4f}"
+              f", the --init checkpoint's {choice['heldout_accuracy_init']:.4f}: kept the "
+              + ("--init weights (the fine-tune did not help; --keep-last keeps it anyway)" if choice["kept"] == "init"
+                 else "fine-tuned weights"))
     print(f"heldout_accuracy={ev['accuracy']:.6f}")
     return 0

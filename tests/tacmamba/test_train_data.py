@@ -214,3 +214,30 @@ def test_recording_benchmark_variants_parse_and_seed_summary():
                                 "a@seed1": {"variant": "a", "seed": 1, "test_accuracy": 0.8},
                                 "b": {"variant": "b", "seed": None, "test_accuracy": 0.5}})
     assert "| a | 0.8500 | 0.8000 | seed 0: 0.9000, seed 1: 0.8000 |" in text and "| b |" not in text
+
+
+def test_an_init_fine_tune_keeps_the_better_of_init_and_fine_tuned_weights(folder, tmp_path, capsys):
+    import torch
+
+    from tacmamba.pretrained import DEFAULT_CHECKPOINT
+    from tacmamba.training_checkpoint import load_training
+
+    def same_weights(a, b):
+        return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
+
+    shipped, _, _ = load_training(DEFAULT_CHECKPOINT)
+    # Adam at lr 5 wrecks the pretrained weights within the few steps: the held-out recording must prefer the init
+    flags = ["--data", str(folder), "--init", "default", "--val-fraction", "0.34", "--lr", "5", *STEPS]
+    out = tmp_path / "wrecked"
+    assert main(["train", "--out", str(out), *flags]) == 0
+    text = capsys.readouterr().out
+    choice = json.loads((out / "train_log.json").read_text())["init_or_finetuned"]
+    assert choice["kept"] == "init" and choice["heldout_accuracy_init"] > choice["heldout_accuracy_finetuned"]
+    assert "kept the --init weights" in text and f"heldout_accuracy={choice['heldout_accuracy_init']:.6f}" in text
+    kept, _, _ = load_training(out / "encoder.ckpt")
+    assert same_weights(kept, shipped)
+    # --keep-last keeps the fine-tuned weights whatever they score
+    out_last = tmp_path / "last"
+    assert main(["train", "--out", str(out_last), "--keep-last", *flags]) == 0
+    assert "init_or_finetuned" not in json.loads((out_last / "train_log.json").read_text())
+    assert not same_weights(load_training(out_last / "encoder.ckpt")[0], shipped)
