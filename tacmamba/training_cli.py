@@ -326,9 +326,10 @@ def _finish_recordings_run(args, out: Path, cfg, split, res, train_s: float, ext
     print(f"[train] held-out count accuracy over {len(ev['recordings'])} recording(s), {ev['ticks']} valid ticks: "
           f"{ev['accuracy']:.4f} (phase {ev['phase_accuracy']:.4f})")
     if choice is not None:
-        print(f"[train] on the held-out recordings the fine-tuned weights scored {choice['heldout_accuracy_finetuned']:.4f}"
-              f", the --init checkpoint's {choice['heldout_accuracy_init']:.4f}: kept the "
-              + ("--init weights (the fine-tune did not help; --keep-last keeps it anyway)" if choice["kept"] == "init"
-                 else "fine-tuned weights"))
+        kept = ("--init weights (the fine-tune did not help; --keep-last keeps it anyway)" if choice["kept"] == "init"
+                else "fine-tuned weights")
+        print(f"[train] on the held-out recordings the fine-tuned weights scored "
+              f"{choice['heldout_accuracy_finetuned']:.4f}, the --init checkpoint's "
+              f"{choice['heldout_accuracy_init']:.4f}: kept the {kept}")
     print(f"heldout_accuracy={ev['accuracy']:.6f}")
     return 0

@@ -47,7 +47,8 @@ def make_pool(task: str, n: int, ticks: int, seed: int, attempts_per_5000=(2, 5)
     `desc` labels a progress bar (drawn only when stderr is a terminal and not `quiet`); `curves` restricts the
     generator to those switch curves (default: all it uses), e.g. a leave-switches-out training side;
     `button_presses` names the button press process (:data:`tactile_data.task_generators.BUTTON_PRESSES`);
-    `switch_warp_fraction` > 0 warps that share of the diverse process's switches (:mod:`tactile_data.switch_curve_warp`).
+    `switch_warp_fraction` > 0 warps that share of the diverse process's switches
+    (:mod:`tactile_data.switch_curve_warp`).
     """
     if int(n) < 1:
         raise ConfigError(f"make_pool: n = {n!r} episodes of {task!r}: expected at least 1 (no window to draw from)")

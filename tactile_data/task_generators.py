@@ -57,8 +57,8 @@ class GeneratorConfig:
     # (TrainConfig.button_presses)
     button_presses: str = "narrow"
     button_ranges: ButtonPressRanges = field(default_factory=ButtonPressRanges)   # of the diverse process
-    # the diverse process's per-episode switch warp (new switches from the measured ones): training turns it on
-    # (TrainConfig.switch_warp_fraction); None keeps every generated switch a measured one
+    # the diverse process's per-episode switch warp (new switches from the measured ones), which training can turn
+    # on (TrainConfig.switch_warp_fraction, off by default); None keeps every generated switch a measured one
     switch_warp: SwitchWarp | None = None
 
     def __post_init__(self):

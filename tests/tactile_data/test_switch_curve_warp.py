@@ -70,6 +70,6 @@ def test_generator_warps_only_when_asked():
     eps = [generate_episode(warped, rng, curves) for _ in range(4)]
     assert any(e.info["switch"].endswith("~warp") for ep in eps for _, e in ep.events)
     for ep in eps:   # a warped linear press still never counts
-        for s, e in ep.events:
+        for _, e in ep.events:
             if e.info["linear"]:
                 assert not e.event_ticks
