@@ -53,6 +53,8 @@ ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
                     {"switch_warp_fraction": 0.75}),
     "steps_3600": ("default, 3600 readout steps, 3000 of them on short windows (not 1800 / 1500)",
                    {"short_steps": 3000, "stage2_steps": 3600}),
+    "steps_3600_seed_1": ("default, 3600 readout steps (3000 short), training seed 1",
+                          {"short_steps": 3000, "stage2_steps": 3600, "seed": 1}),
     "switch_warp_steps_3600": ("switch warp and 3600 readout steps (3000 short)",
                                {"switch_warp_fraction": 0.75, "short_steps": 3000, "stage2_steps": 3600}),
     "switch_warp_steps_3600_seed_1": ("switch warp and 3600 readout steps, training seed 1",
