@@ -31,6 +31,13 @@ ACT_MAX = 32767.0
 INPUT_FRAC_BITS = 12
 Z_FRAC_BITS = 16
 DELTA_FRAC_BITS = 26
+# Delta = softplus(dtp) is int32 Q26, below 32. The int16 dtp saturates at its calibrated range x headroom; where
+# that point would pass DTP_SATURATION (1.0 below the Q26 limit, for the softplus rounding) it saturates there
+# instead: the headroom is cut, and a calibrated range up to DTP_MAX_CLIP x DTP_SATURATION is clipped. A Delta of
+# 31 already decays the state by exp(-31 |A|) < 1e-13 (|A| >= 1), so the clip changes only the input term
+# Delta B x, by at most 1 - 1 / DTP_MAX_CLIP on the rare ticks beyond 31 (the export's parity report measures it).
+DTP_SATURATION = 31.0
+DTP_MAX_CLIP = 1.1
 STATE_BITS = (16, 32)
 
 
@@ -176,11 +183,15 @@ def _layer_scales(b: _Build, li: int) -> tuple[dict, np.ndarray, np.ndarray, np.
     """Per-tensor int16 scales of layer li, the per-channel dx scale (E,) and the factored state scale
     rho (E,), nu (N,)."""
     sc = {n: float(_act_scale(b.ranges[f"L{li}.{n}"], b.headroom)) for n in LAYER_SCALES}
+    dtp_cut = float(b.ranges[f"L{li}.dtp"]) * b.headroom > DTP_SATURATION
+    if dtp_cut:
+        sc["dtp"] = float(_act_scale(DTP_SATURATION, 1.0))
     s_dx, s_en, rho, nu = state_scales(b.ranges, li, b.headroom, b.state_headroom, b.fine)
     for n, v in sc.items():
         b.scales[f"L{li}.{n}"] = v
     lost = np.log2(np.outer(rho, nu) / s_en)
-    b.scan_split[f"L{li}"] = {"bits_lost_mean": float(lost.mean()), "bits_lost_max": float(lost.max())}
+    b.scan_split[f"L{li}"] = {"bits_lost_mean": float(lost.mean()), "bits_lost_max": float(lost.max()),
+                              **({"dtp_saturated_at": DTP_SATURATION} if dtp_cut else {})}
     return sc, s_dx, rho, nu
 
 
@@ -219,9 +230,10 @@ def _quantize_x_proj_delta(b: _Build, L: str, mx: str, sc: dict, li: int) -> Non
     out_s = np.concatenate([np.full(R, sc["dr"]), np.full(N, sc["B"]), np.full(N, sc["C"])])
     b.weight(L + "x_proj", b.sd[mx + "x_proj.weight"], sc["xs"], out_s, 31)
     b.weight(L + "dt_proj", b.sd[mx + "dt_proj.weight"], sc["dr"], sc["dtp"], 15, bias=b.sd[mx + "dt_proj.bias"])
-    if b.ranges[f"L{li}.dtp"] * b.headroom >= 31.0:
-        raise QuantizationError(f"L{li}.dtp: pre-softplus range {b.ranges[f'L{li}.dtp']:.3g} gives Delta >= 32, "
-                                "which Q26 int32 cannot hold")
+    if b.ranges[f"L{li}.dtp"] > DTP_MAX_CLIP * DTP_SATURATION:
+        raise QuantizationError(f"L{li}.dtp: calibrated pre-softplus range {b.ranges[f'L{li}.dtp']:.3g} gives Delta "
+                                f"> {DTP_MAX_CLIP * DTP_SATURATION:.3g}; Q26 int32 holds Delta < 32 (saturating at "
+                                f"{DTP_SATURATION:g} would clip more than {100 * (1 - 1 / DTP_MAX_CLIP):.0f} %)")
     mt, st = quantize_multiplier(sc["dtp"] * 2.0 ** 24 / LN2, 31, L + "softplus.t")
     mv, sv = quantize_multiplier(sc["dtp"] * 2.0 ** DELTA_FRAC_BITS, 31, L + "softplus.v")
     b.sec[L + "softplus"] = np.array([mt, st, mv, sv], np.int32)

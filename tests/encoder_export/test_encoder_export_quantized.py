@@ -164,3 +164,25 @@ def test_auto_state_width_follows_the_measured_int16_drift(tiny_encoder, monkeyp
         assert info["int16_state_rel_err"] == pytest.approx(err) and "calibration ticks" in info["reason"]
         assert info["dead_band"]["ratio"] >= 0.0
     assert sw.choose_state_bits(tiny_encoder, ranges, 16, cal[0], quantize)[0] == 16
+
+
+def test_a_delta_at_the_q26_limit_saturates_and_beyond_it_is_refused():
+    import json
+
+    from encoder_export.quantize import DTP_MAX_CLIP, DTP_SATURATION
+
+    enc, _, test = _setup()
+    ranges = dict(calibration_ranges(enc, tactile_streams(2, 1200, 1, seed=11)))
+    # a layer whose pre-softplus Delta reached 31.9 in calibration (as a trained checkpoint's did): the int16 dtp
+    # saturates at DTP_SATURATION instead of range x headroom, so Delta stays inside Q26's 32
+    ranges["L1.dtp"] = 31.9
+    image = quantize_encoder(enc, ranges)
+    meta = json.loads(bytes(image.sections["meta.json"]).decode())
+    assert meta["act_scales"]["L1.dtp"] == pytest.approx(DTP_SATURATION / 32767)
+    assert meta["scan_split"]["L1"]["dtp_saturated_at"] == DTP_SATURATION
+    assert "dtp_saturated_at" not in meta["scan_split"]["L0"]
+    feats, _ = IntegerStep(image).rollout(test[None])
+    assert np.all(np.isfinite(feats))
+    ranges["L1.dtp"] = DTP_MAX_CLIP * DTP_SATURATION + 1.0
+    with pytest.raises(QuantizationError, match="L1.dtp"):
+        quantize_encoder(enc, ranges)
