@@ -135,6 +135,9 @@ def run_train(args) -> int:
                           "give one of them")
     if args.data is None and args.val_fraction is not None:
         raise ConfigError("--val-fraction splits the labelled recordings of --data DIR: it needs --data")
+    if args.keep_last and not (args.init and args.data is not None):
+        raise ConfigError("--keep-last chooses between the --init and the fine-tuned weights of a --data run: it "
+                          "needs --init and --data")
     resume = init = split = None
     if args.resume:
         _refuse_finished_stage1_only(ckpt)

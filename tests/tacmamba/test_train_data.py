@@ -123,6 +123,8 @@ def test_a_bad_file_is_named_before_training(folder, tmp_path, capsys):
     assert "no recordings" in capsys.readouterr().err
     assert main(["train", "--val-fraction", "0.5", "--out", str(out), *STEPS]) == 3
     assert "--data" in capsys.readouterr().err
+    assert main(["train", "--data", str(folder), "--keep-last", "--out", str(out), *STEPS]) == 3
+    assert "--keep-last" in capsys.readouterr().err and not out.exists()
 
 
 def test_init_default_fine_tunes_and_another_shape_is_refused(folder, tmp_path, capsys):
