@@ -9,9 +9,9 @@ what makes a press a click or not:
 * on a tactile curve the bump's peak moves along the travel by ``bump_position_scale`` (piecewise-linear in
   displacement, so the curve stays a function of depth and the bottom-out stays at the end), and the snap-through
   is made deeper or shallower by ``bump_drop_scale``: the drop below the running maximum of the press curve,
-  ``max_{d' <= d} F(d') - F(d)``, is multiplied by it (everywhere else that drop is zero, so the rise, the
-  plateau and the bottom-out are unchanged). The release curve keeps its ratio to the press curve (the
-  hysteresis), capped by the new press curve;
+  ``max_{d' <= d} F(d') - F(d)``, is multiplied by it (where the curve is at its running maximum, on the rise
+  and, unless the bottom-out stays below the bump's peak, at the bottom-out, nothing changes). The release curve
+  keeps its ratio to the press curve (the hysteresis), capped by the new press curve;
 * a linear curve only gets the travel scale: its smooth rise has no drop to scale, and must stay a non-click.
 
 The bump statistics (drop fraction, peak and valley displacement: where the click label falls) are recomputed
