@@ -369,6 +369,8 @@ def cases() -> list[Case]:
         Case("train --data: --val-fraction 1.5", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
              "{dir}/run", "--val-fraction", "1.5", *TRAIN_DATA_SMALL), _recording_folder("recs"),
              expect_exit=(2, 3)),
+        Case("train --data: --keep-last without --init", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
+             "{dir}/run", "--keep-last", *TRAIN_DATA_SMALL), _recording_folder("recs"), expect_exit=(2, 3)),
         Case("train --data: --out is the recording folder", ("tacmamba", "train", "--data", "{dir}/recs", "--out",
              "{dir}/recs", *TRAIN_DATA_SMALL), _recording_folder("recs"), expect_exit=(2, 3)),
         Case("data generate: --labelled 5 of --episodes 3", ("tacmamba", "data", "generate", "--episodes", "3",
