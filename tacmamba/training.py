@@ -51,6 +51,15 @@ class _Run:
     stage2_done: int = 0
 
 
+def build_optimizers(cfg: TrainConfig, model: nn.Module, disc: TemporalDiscriminator,
+                     head: Readout) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
+    """(Stage-1 Adam over encoder + discriminator, readout Adam over the head and, when fine-tuned, the encoder):
+    the optimisers whose states a training checkpoint holds."""
+    opt1 = torch.optim.Adam([*model.parameters(), *disc.parameters()], lr=cfg.lr)
+    enc_params = list(model.parameters()) if cfg.finetune_encoder else []
+    return opt1, torch.optim.Adam([*enc_params, *head.parameters()], lr=cfg.lr)
+
+
 def _build_run(cfg: TrainConfig, resume: dict | None, init: dict | None = None) -> _Run:
     """Models and optimisers for `cfg`, fresh (seeded by cfg.seed, weights from ``init`` where given) or restored
     from a ``resume`` dict."""
@@ -61,9 +70,7 @@ def _build_run(cfg: TrainConfig, resume: dict | None, init: dict | None = None) 
     for name, module in (("model", model), ("discriminator", disc), ("readout", head)):
         if init and name in init:
             module.load_state_dict(init[name])
-    opt1 = torch.optim.Adam([*model.parameters(), *disc.parameters()], lr=cfg.lr)
-    enc_params = list(model.parameters()) if cfg.finetune_encoder else []
-    opt2 = torch.optim.Adam([*enc_params, *head.parameters()], lr=cfg.lr)
+    opt1, opt2 = build_optimizers(cfg, model, disc, head)
     log = {"stage1_loss": [], "stage1_acc": [], "stage2_loss": [], "stage2_count_acc": [],
            "samples_per_s": {}, "params": n_params(model)}
     run = _Run(cfg, model, disc, head, opt1, opt2, log)

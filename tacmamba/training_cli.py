@@ -267,9 +267,8 @@ def _keep_better_init(cfg, split, res, ev: dict, init_weights: dict, ckpt: Path)
     then the init checkpoint, scored on this folder). Returns the comparison (or None when it cannot be made)."""
     import copy
 
-    import torch
-
     from .recording_training import evaluate_recordings
+    from .training import build_optimizers
     from .training_checkpoint import save_training
 
     if "readout" not in init_weights or ev is None or ev["accuracy"] is None:
@@ -285,9 +284,8 @@ def _keep_better_init(cfg, split, res, ev: dict, init_weights: dict, ckpt: Path)
     if kept == "init":
         res.model, res.readout, res.discriminator = model, head, disc
         # fresh optimiser states: the run is finished, a --resume has no step left to take
-        save_training(ckpt, cfg, model, disc, head, torch.optim.Adam(model.parameters()),
-                      torch.optim.Adam(head.parameters()), dict(res.log, kept_init_weights=True),
-                      cfg.stage1_steps, cfg.stage2_steps)
+        save_training(ckpt, cfg, model, disc, head, *build_optimizers(cfg, model, disc, head),
+                      dict(res.log, kept_init_weights=True), cfg.stage1_steps, cfg.stage2_steps)
     return choice
 
 

@@ -238,6 +238,9 @@ def test_an_init_fine_tune_keeps_the_better_of_init_and_fine_tuned_weights(folde
     assert "kept the --init weights" in text and f"heldout_accuracy={choice['heldout_accuracy_init']:.6f}" in text
     kept, _, _ = load_training(out / "encoder.ckpt")
     assert same_weights(kept, shipped)
+    # the rewritten checkpoint is still a finished training run: --resume reads it and has nothing left to do
+    assert main(["train", "--data", str(folder), "--out", str(out), "--resume", "--quiet"]) == 0
+    assert same_weights(load_training(out / "encoder.ckpt")[0], shipped)
     # --keep-last keeps the fine-tuned weights whatever they score
     out_last = tmp_path / "last"
     assert main(["train", "--out", str(out_last), "--keep-last", *flags]) == 0
