@@ -63,6 +63,16 @@ ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
     "switch_warp_steps_3600_seed_2": ("switch warp and 3600 readout steps, training seed 2",
                                       {"switch_warp_fraction": 0.75, "short_steps": 3000, "stage2_steps": 3600,
                                        "seed": 2}),
+    "dense_short": ("default, denser short windows: 25-45 presses per 5000 ticks (not 15-30)",
+                    {"short_attempts_per_5000": (25, 45)}),
+    "dense_short_seed_1": ("denser short windows (25-45 per 5000 ticks), training seed 1",
+                           {"short_attempts_per_5000": (25, 45), "seed": 1}),
+    "dense_short_seed_2": ("denser short windows (25-45 per 5000 ticks), training seed 2",
+                           {"short_attempts_per_5000": (25, 45), "seed": 2}),
+    "dense_long": ("default, denser long windows: 4-10 presses per 5000 ticks (not 2-6)",
+                   {"train_attempts_per_5000": (4, 10)}),
+    "dense_long_seed_1": ("denser long windows (4-10 per 5000 ticks), training seed 1",
+                          {"train_attempts_per_5000": (4, 10), "seed": 1}),
     "d_state_16": ("default, SSM state size N = 16 (not 8)", {"d_state": 16}),
     "d_model_32": ("default, d_model 32 (not 16)", {"d_model": 32}),
     "no_phase_loss": ("default, phase loss weight 0 (not 0.3)", {"phase_loss_weight": 0.0}),
@@ -97,22 +107,35 @@ REDUCED_NOTES = (
     "in_distribution, 24.3% leave_switches_out, 11.1% out_of_range_slow per-tick (the event head flickers: double "
     "counts), and a stateful readout would need every streaming consumer of the readout changed.", "")
 
+DEFAULT_NOTES = (
+    "Rows run at a recorded commit retrain bit for bit only on the same numeric stack; a row \"not recorded\" was "
+    "measured on an earlier day's machine. From identical recipe code the default row gave 83.7 / 87.5 / 85.5% "
+    "leave-switches-out (seeds 0 / 1 / 2) then, and 88.7 / 81.0 / 84.0% on the stack recorded in its row now: "
+    "training is chaotic in floating point, so a single row is one draw of its recipe and the default alone "
+    "spans 81-89% there.", "",
+    "Tried and dropped (scratch runs, not rows; the knobs were not kept): Polyak averaging of the weights over the "
+    "readout stage (EMA decay 0.999: 38.5 / 38.1% leave-switches-out, seeds 0 / 1: an average across the "
+    "short-to-long-window curriculum is no counter; decay 0.99: 86.0%, seed 0) and count-class-balanced readout "
+    "tick weights (every count class the same total weight per batch, capped at 4x: 70.9 / 66.6%).", "")
+
 
 def table(rows: dict, budget: str) -> str:
     from tacbase.markdown_table import markdown_table
-    head = ["Row", "What", *SPLITS]
+    head = ["Row", "What", *SPLITS, "Run at (git, CPU kernels)"]
     body = []
     for name, rep in rows.items():
         by = {s["name"]: s for s in rep["splits"]}
+        env = rep.get("environment")
         body.append([name, ROWS[name][0], *(f"{100 * by[s]['count_accuracy']:.1f}% / "
-                                             f"{100 * by[s]['final_count_accuracy']:.0f}%" for s in SPLITS)])
+                                             f"{100 * by[s]['final_count_accuracy']:.0f}%" for s in SPLITS),
+                     f"{env['git_head'][:7]}, {env['torch_cpu_capability']}" if env else "not recorded"])
     return "\n".join(["# Generalization ablation: what makes the encoder count the click", "",
                       f"Per split: per-tick count accuracy / final count exact ({BUDGETS[budget][1]} episodes of "
                       "5000 ticks).", "",
-                      markdown_table(head, body, "ll" + "r" * len(SPLITS)), "",
+                      markdown_table(head, body, "ll" + "r" * len(SPLITS) + "l"), "",
                       f"Budget `{budget}` of every row (TrainConfig overrides): `{json.dumps(BUDGETS[budget][0])}`"
                       " ({} = the default recipe); one seed, one torch thread, a shared 2-core machine.", "",
-                      *(REDUCED_NOTES if budget == "reduced" else ()),
+                      *(REDUCED_NOTES if budget == "reduced" else DEFAULT_NOTES),
                       "Each row's run as recorded in its generalization.json (`command`, `models.tacmamba."
                       "train_config`, `wall_seconds`): " + "; ".join(
                           f"{n}: `{r['command']}`, {r['wall_seconds']:.0f} s" for n, r in rows.items()), ""])

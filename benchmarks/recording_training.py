@@ -263,22 +263,13 @@ def _report(args, gen: list[dict], results: dict, embed: dict | None, val_fracti
 
 
 def _provenance() -> dict:
-    """What the numbers depend on besides this script: the git commit, recipe / generator files with uncommitted
-    edits, and the shipped checkpoint `--init default` read."""
+    """What the numbers depend on besides this script (tacbase.run_provenance: the git commit, recipe / generator
+    files with uncommitted edits, the numeric stack) and the shipped checkpoint `--init default` read."""
     from tacbase.atomic_output import file_sha256
+    from tacbase.run_provenance import run_provenance
     from tacmamba.pretrained import DEFAULT_CHECKPOINT
 
-    def git(*a: str) -> str:
-        p = subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True)
-        return p.stdout.strip() if p.returncode == 0 else ""
-
-    watched = ["tacmamba/train_config.py", "tacmamba/window_sampling.py", "tacmamba/stage1_training.py",
-               "tacmamba/readout_training.py", "tacmamba/readout.py", "tactile_data"]
-    snapshot = ROOT / "SNAPSHOT_OF_GIT_HEAD"    # a `git archive` copy run outside the work tree names its commit
-    head = git("rev-parse", "HEAD") or (snapshot.read_text().strip() if snapshot.is_file() else "")
-    return {"git_head": head,
-            "uncommitted_recipe_or_generator_files": git("diff", "--name-only", "HEAD", "--", *watched).splitlines(),
-            "run_in_snapshot": snapshot.is_file(),
+    return {**run_provenance(ROOT),
             "default_checkpoint_sha256": file_sha256(DEFAULT_CHECKPOINT) if DEFAULT_CHECKPOINT.is_file() else None}
 
 

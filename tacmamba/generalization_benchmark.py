@@ -31,6 +31,7 @@ import numpy as np
 from tacbase.atomic_output import atomic_write_json, atomic_write_text, staged_output_dir
 from tacbase.cli_runner import add_quiet, bounded_int
 from tacbase.markdown_table import markdown_table
+from tacbase.run_provenance import run_provenance
 from tactile_data.independent_presses import PressProcessConfig, click_visible, generate_press_episodes
 from tactile_data.switch_splits import SPLIT_SEED, leave_switches_out
 from tactile_data.task_generators import GeneratorConfig, generate_episode
@@ -201,6 +202,7 @@ def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -
     from .readout import clip_count
     true = np.stack([clip_count(e.count, n_count) for e in episodes])
     fails = dict.fromkeys(FAILURE_KINDS, 0)
+    by_count = {}      # true count before the press -> [presses, wrong]
     n_press = n_linear = n_clicks = n_clicked = 0
     for k, e in enumerate(episodes):
         L = pred.shape[1]
@@ -214,6 +216,9 @@ def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -
             n_linear += int(linear)
             n_clicks += clicks
             n_clicked += int(clicks > 0)
+            tally = by_count.setdefault(int(true[k, s - 1]) if s > 0 else 0, [0, 0])
+            tally[0] += 1
+            tally[1] += int(got != clicks)
             if linear and got > 0:
                 fails["linear_press_counted"] += 1
             elif clicks >= 1 and got > clicks:
@@ -228,7 +233,11 @@ def score_split(pred: np.ndarray, episodes: list[ScoredEpisode], n_count: int) -
             # must infer clicks from the press shape alone
             "visible_click_ceiling": float(np.mean(seen == true)),
             "final_count_accuracy": float(np.mean(pred[:, -1] == true[:, -1])),
-            "failures": fails, "presses": n_press, "linear_presses": n_linear, "clicks": n_clicks,
+            "failures": fails,
+            # do errors grow with the count already held (as they would where the state keeps it as an analog level)
+            "press_errors_by_count_before": {str(c): {"presses": n, "wrong": w}
+                                             for c, (n, w) in sorted(by_count.items())},
+            "presses": n_press, "linear_presses": n_linear, "clicks": n_clicks,
             "clicked_presses": n_clicked,
             "clicked_presses_with_visible_drop": int(sum(e.visible_clicks for e in episodes)),
             "episodes": len(episodes), "ticks": int(pred.shape[1])}
@@ -302,6 +311,7 @@ def run_benchmark(models=("tacmamba",), out_dir=DEFAULT_OUT, overrides: dict | N
                                "count_accuracy": "predicted count == true count (clipped to the readout's classes) "
                                                  "over every tick of every episode",
                                "final_count_accuracy": "fraction of episodes whose count at the last tick is exact"},
+                  "environment": run_provenance(Path(__file__).resolve().parents[1]),
                   "wall_seconds": time.perf_counter() - t0}
         atomic_write_json(stage / "generalization.json", report)
         atomic_write_text(stage / "generalization.md", report_markdown(report))
@@ -329,6 +339,30 @@ def _ranges_lines(r: dict | None) -> list[str]:
             f"{span('lowpass_hz_per_stage', '{:.0f}')} Hz per stage (or none), white noise "
             f"{span('white_noise_N', '{:.3f}')} N, drift slope {span('drift_slope_N_per_s', '{:.3f}')} N/s, ADC full "
             f"scale {span('full_scale_N', '{:.0f}')} N, {100 * r['linear_fraction']:.0f}% linear presses.", ""]
+
+
+def _errors_by_count_lines(splits: list[dict]) -> list[str]:
+    rows = [r for r in splits if "press_errors_by_count_before" in r]
+    if not rows:
+        return []
+    counts = sorted({int(c) for r in rows for c in r["press_errors_by_count_before"]})
+    body = [[r["name"], r["model"], *(
+        f"{e['wrong']} / {e['presses']}" if (e := r["press_errors_by_count_before"].get(str(c))) else "-"
+        for c in counts)] for r in rows]
+    return ["Wrong presses / presses, by the true count before the press:", "",
+            markdown_table(["Split", "Model", *(f"count {c}" for c in counts)], body, "ll" + "r" * len(counts)), ""]
+
+
+def _environment_lines(env: dict | None) -> list[str]:
+    if not env:
+        return []
+    head = env["git_head"][:12] or "unknown"
+    dirty = env["uncommitted_recipe_or_generator_files"]
+    return [f"Run at git {head}" + (" (a snapshot)" if env["run_in_snapshot"] else "")
+            + (f", uncommitted recipe / generator files: {', '.join(dirty)}" if dirty else "")
+            + f"; Python {env['python']}, numpy {env['numpy']}, torch {env['torch']} "
+            f"(CPU kernels {env['torch_cpu_capability']}), {env['machine']}. Training is chaotic in floating "
+            "point: a retrain matches this one bit for bit only on the same stack.", ""]
 
 
 def report_markdown(report: dict) -> str:
@@ -361,6 +395,8 @@ def report_markdown(report: dict) -> str:
              f"{', '.join(sw['test_linear'])}. Training uses the project's generator on the training switches only.",
              "",
              *_ranges_lines(report.get("training_ranges")),
+             *_errors_by_count_lines(report["splits"]),
+             *_environment_lines(report.get("environment")),
              f"Wall time: {report['wall_seconds'] / 60:.1f} min.", ""]
     if any("checkpoint" in m for m in report["models"].values()):
         lines += ["A given checkpoint was evaluated: the held-out switches are unseen only if it was trained on the "

@@ -32,6 +32,9 @@ def test_writes_the_contract(tiny_run):
     md = (tiny_run / "generalization.md").read_text()
     assert "| leave_switches_out | tacmamba |" in md and "python -m tacmamba bench-generalization" in md
     assert not set(rep["switch_split"]["test_tactile"]) & set(rep["switch_split"]["train_tactile"])
+    assert "Wrong presses / presses, by the true count before the press" in md
+    env = rep["environment"]
+    assert env["torch"] and env["numpy"] and env["torch_cpu_capability"] and f"torch {env['torch']}" in md
 
 
 def test_evaluates_a_checkpoint_without_training(tiny_run, tmp_path, capsys):
@@ -66,6 +69,8 @@ def test_failure_kinds_per_press():
                              "unclicked_press_counted": 0}
     assert s["presses"] == 3 and s["linear_presses"] == 1 and s["clicks"] == 2 and s["clicked_presses"] == 2
     assert s["final_count_accuracy"] == 0.0 and 0 < s["count_accuracy"] < 1
+    # keyed by the true count when the press starts: 0 before the first, 1 before the other two
+    assert s["press_errors_by_count_before"] == {"0": {"presses": 1, "wrong": 1}, "1": {"presses": 2, "wrong": 2}}
 
 
 def test_out_of_range_splits_lie_outside_the_training_ranges():
