@@ -123,6 +123,35 @@ DEFAULT_NOTES = (
     "tick weights (every count class the same total weight per batch, capped at 4x: 70.9 / 66.6%).", "")
 
 
+SEED_SUMMARY_SPLITS = ("in_distribution", "leave_switches_out", "independent_held_out_switches", "out_of_range_slow")
+
+
+def seed_groups(rows: dict) -> dict[str, list[str]]:
+    """Rows that differ only in the training seed, {first row's name: [row names]}, for recipes run more than once."""
+    groups: dict[str, list[str]] = {}
+    for name in rows:
+        key = json.dumps({k: v for k, v in sorted(ROWS[name][1].items()) if k != "seed"})
+        groups.setdefault(key, []).append(name)
+    return {names[0]: names for names in groups.values() if len(names) > 1}
+
+
+def seed_summary(rows: dict) -> list[str]:
+    """Markdown lines: per recipe run with several seeds, the mean and range of per-tick accuracy per split."""
+    from tacbase.markdown_table import markdown_table
+    body = []
+    for first, names in seed_groups(rows).items():
+        cells = []
+        for split in SEED_SUMMARY_SPLITS:
+            acc = [100 * next(s["count_accuracy"] for s in rows[n]["splits"] if s["name"] == split) for n in names]
+            cells.append(f"{sum(acc) / len(acc):.1f}% ({min(acc):.1f}-{max(acc):.1f})")
+        body.append([first, str(len(names)), *cells])
+    if not body:
+        return []
+    return ["Recipes run with several training seeds: mean per-tick count accuracy (lowest-highest seed):", "",
+            markdown_table(["Recipe (first row)", "Seeds", *SEED_SUMMARY_SPLITS], body,
+                           "lr" + "r" * len(SEED_SUMMARY_SPLITS)), ""]
+
+
 def table(rows: dict, budget: str) -> str:
     from tacbase.markdown_table import markdown_table
     head = ["Row", "What", *SPLITS, "Run at (git, CPU kernels)"]
@@ -137,6 +166,7 @@ def table(rows: dict, budget: str) -> str:
                       f"Per split: per-tick count accuracy / final count exact ({BUDGETS[budget][1]} episodes of "
                       "5000 ticks).", "",
                       markdown_table(head, body, "ll" + "r" * len(SPLITS) + "l"), "",
+                      *seed_summary(rows),
                       f"Budget `{budget}` of every row (TrainConfig overrides): `{json.dumps(BUDGETS[budget][0])}`"
                       " ({} = the default recipe); one seed, one torch thread, a shared 2-core machine.", "",
                       *(REDUCED_NOTES if budget == "reduced" else DEFAULT_NOTES),

@@ -22,7 +22,8 @@ held-out line. Variants, each one `python -m tacmamba train --data` run on the s
 * fine-tune recipes with explicit flags (so their meaning does not move with the defaults), not run unless named in
   ``--variants``: ``init_sN_lrX`` = ``--init default --stage1-steps N --lr X`` (``s0``: no Stage 1, the readout
   stage only); ``_r3600``: 3600 readout steps (3300 on the short windows) instead of 1800 (1500);
-  ``init_head_only``: ``--init default --stage1-steps 0 --frozen-encoder`` (only the readout head fine-tunes).
+  ``init_head_only``: ``--init default --stage1-steps 0 --frozen-encoder`` (only the readout head fine-tunes);
+  ``stage1_sN``: from scratch with N Stage-1 steps (``--stage1-steps N``; the default is 300).
 
 ``--seeds 0,1`` runs every trained variant once per training seed (``train --seed``: the held-out split, the
 windows and the initialisation of what is not loaded); results are keyed ``variant@seedS`` and the markdown adds a
@@ -81,7 +82,13 @@ FINETUNE_VARIANTS = {
     "init_s300_lr1e-4_r3600": ["--init", "default", "--stage1-steps", "300", "--lr", "1e-4",
                                "--readout-steps", "3600", "--short-steps", "3300"],
 }
-ALL_VARIANTS = {**VARIANTS, **FINETUNE_VARIANTS}
+# from scratch with a longer Stage 1 (the default is 300 steps): does self-supervision on the 40 unlabelled recordings
+# buy more when it runs longer
+STAGE1_VARIANTS = {
+    "stage1_s1500": ["--stage1-steps", "1500"],
+    "stage1_s3000": ["--stage1-steps", "3000"],
+}
+ALL_VARIANTS = {**VARIANTS, **FINETUNE_VARIANTS, **STAGE1_VARIANTS}
 TARGET_ACCURACY = 0.90
 TARGET_VARIANTS = ("stage1_then_readout", "init_default")   # from scratch, and the recipe for a user with few labels
 TARGET_TRAIN_S = 900.0

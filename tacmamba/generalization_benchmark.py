@@ -353,7 +353,7 @@ def _errors_by_count_lines(splits: list[dict]) -> list[str]:
             markdown_table(["Split", "Model", *(f"count {c}" for c in counts)], body, "ll" + "r" * len(counts)), ""]
 
 
-def _environment_lines(env: dict | None) -> list[str]:
+def _environment_lines(env: dict | None, trained: bool) -> list[str]:
     if not env:
         return []
     head = env["git_head"][:12] or "unknown"
@@ -361,8 +361,9 @@ def _environment_lines(env: dict | None) -> list[str]:
     return [f"Run at git {head}" + (" (a snapshot)" if env["run_in_snapshot"] else "")
             + (f", uncommitted recipe / generator files: {', '.join(dirty)}" if dirty else "")
             + f"; Python {env['python']}, numpy {env['numpy']}, torch {env['torch']} "
-            f"(CPU kernels {env['torch_cpu_capability']}), {env['machine']}. Training is chaotic in floating "
-            "point: a retrain matches this one bit for bit only on the same stack.", ""]
+            f"(CPU kernels {env['torch_cpu_capability']}), {env['machine']}."
+            + (" Training is chaotic in floating point: a retrain matches this one bit for bit only on the same "
+               "stack." if trained else ""), ""]
 
 
 def report_markdown(report: dict) -> str:
@@ -396,7 +397,8 @@ def report_markdown(report: dict) -> str:
              "",
              *_ranges_lines(report.get("training_ranges")),
              *_errors_by_count_lines(report["splits"]),
-             *_environment_lines(report.get("environment")),
+             *_environment_lines(report.get("environment"),
+                                 not any("checkpoint" in m for m in report["models"].values())),
              f"Wall time: {report['wall_seconds'] / 60:.1f} min.", ""]
     if any("checkpoint" in m for m in report["models"].values()):
         lines += ["A given checkpoint was evaluated: the held-out switches are unseen only if it was trained on the "
