@@ -55,6 +55,8 @@ ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
                    {"short_steps": 3000, "stage2_steps": 3600}),
     "steps_3600_seed_1": ("default, 3600 readout steps (3000 short), training seed 1",
                           {"short_steps": 3000, "stage2_steps": 3600, "seed": 1}),
+    "steps_3600_seed_2": ("default, 3600 readout steps (3000 short), training seed 2",
+                          {"short_steps": 3000, "stage2_steps": 3600, "seed": 2}),
     "switch_warp_steps_3600": ("switch warp and 3600 readout steps (3000 short)",
                                {"switch_warp_fraction": 0.75, "short_steps": 3000, "stage2_steps": 3600}),
     "switch_warp_steps_3600_seed_1": ("switch warp and 3600 readout steps, training seed 1",
