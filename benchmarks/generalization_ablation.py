@@ -77,6 +77,7 @@ ROWS = {   # name: (what, TrainConfig overrides on top of BUDGET)
                           {"train_attempts_per_5000": (4, 10), "seed": 1}),
     "n_layers_3": ("default, 3 Mamba blocks (not 2)", {"n_layers": 3}),
     "n_layers_3_seed_1": ("3 Mamba blocks, training seed 1", {"n_layers": 3, "seed": 1}),
+    "n_layers_3_seed_2": ("3 Mamba blocks, training seed 2", {"n_layers": 3, "seed": 2}),
     "phase_weight_1": ("default, phase loss weight 1 (not 0.3)", {"phase_loss_weight": 1.0}),
     "phase_weight_1_seed_1": ("phase loss weight 1, training seed 1", {"phase_loss_weight": 1.0, "seed": 1}),
     "d_state_16": ("default, SSM state size N = 16 (not 8)", {"d_state": 16}),
