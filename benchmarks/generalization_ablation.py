@@ -134,12 +134,14 @@ SEED_SUMMARY_SPLITS = ("in_distribution", "leave_switches_out", "independent_hel
 
 
 def seed_groups(rows: dict) -> dict[str, list[str]]:
-    """Rows that differ only in the training seed, {first row's name: [row names]}, for recipes run more than once."""
-    groups: dict[str, list[str]] = {}
+    """Rows that differ only in the training seed, {first row's name: [row names]}, for recipes run with more than one
+    seed (two rows of the same recipe and seed, such as `default` and `diverse_training_aug_click`, count once)."""
+    groups: dict[str, dict[int, str]] = {}
     for name in rows:
-        key = json.dumps({k: v for k, v in sorted(ROWS[name][1].items()) if k != "seed"})
-        groups.setdefault(key, []).append(name)
-    return {names[0]: names for names in groups.values() if len(names) > 1}
+        over = ROWS[name][1]
+        key = json.dumps({k: v for k, v in sorted(over.items()) if k != "seed"})
+        groups.setdefault(key, {}).setdefault(over.get("seed", 0), name)
+    return {names[0]: names for names in (list(g.values()) for g in groups.values()) if len(names) > 1}
 
 
 def seed_summary(rows: dict) -> list[str]:
