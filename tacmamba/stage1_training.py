@@ -14,11 +14,14 @@ import torch
 from torch import nn
 
 from tacbase.progress import progress
+from tactile_data.errors import TactileDataError
 
 from .evaluation import query_features
 from .temporal_discrimination import TemporalDiscriminator, discrimination_loss, sample_balanced_pairs
 from .train_config import NON_CAUSAL, TrainConfig
 from .window_sampling import Pool, draw_indices, sample_batch
+
+STAGE1_BATCH_DRAWS = 32     # batches drawn at most per step before a pool without contacts is an error
 
 
 def stage1_step(cfg: TrainConfig, model: nn.Module, disc: TemporalDiscriminator, opt: torch.optim.Optimizer,
@@ -28,8 +31,17 @@ def stage1_step(cfg: TrainConfig, model: nn.Module, disc: TemporalDiscriminator,
     The batch and the pairs depend only on (cfg.seed, step), so a resumed run draws what the uninterrupted one did.
     """
     rng = np.random.default_rng([cfg.seed, 1, step])
-    idx = draw_indices(pool, cfg.batch_size, rng, "Stage 1 (TrainConfig.batch_size vs n_short_episodes)")
-    x, _, _, seg = sample_batch(pool, idx, rng, cfg.augment_config())
+    # A pool window holds a phase boundary, but the augmentation's time stretch can push it out of the window;
+    # a batch in which that happened to every window has no pairs to discriminate, so it is drawn again.
+    for _ in range(STAGE1_BATCH_DRAWS):
+        idx = draw_indices(pool, cfg.batch_size, rng, "Stage 1 (TrainConfig.batch_size vs n_short_episodes)")
+        x, _, _, seg = sample_batch(pool, idx, rng, cfg.augment_config())
+        if np.any(seg[:, -1] != seg[:, 0]):     # segments are non-decreasing: first != last means two phases
+            break
+    else:
+        raise TactileDataError(f"Stage 1 step {step}: {STAGE1_BATCH_DRAWS} batches of {cfg.batch_size} windows in a "
+                               "row held no phase boundary (no contact detected in them): expected windows that "
+                               "hold a contact (recordings with presses in them)")
     causal = cfg.model not in NON_CAUSAL
     b, i, j, y = sample_balanced_pairs(seg, cfg.pairs_per_class if causal else cfg.noncausal_pairs_per_class, rng)
     if causal:

@@ -81,3 +81,29 @@ def test_pinned_tiny_run_accuracy():
     res = train(cfg, progress=False)
     ev = evaluate(res.model, res.readout, "tacmamba", make_pool("button", 4, 600, 7, (10, 25)), cfg.n_count, 100)
     assert ev["accuracy"] == pytest.approx(0.5225, abs=0.02)
+
+
+def _pool_with_boundaries(n: int, with_boundary: int, ticks: int = 200):
+    from tacmamba.window_sampling import Pool
+    seg = np.zeros((n, ticks), np.int64)
+    seg[:with_boundary, ticks // 2:] = 1
+    zeros = np.zeros((n, ticks), np.int64)
+    return Pool(np.zeros((n, ticks, 1), np.float32), zeros, zeros.copy(), seg)
+
+
+def test_stage1_redraws_a_batch_without_a_phase_boundary_and_names_a_pool_without_contacts():
+    from tacmamba.stage1_training import stage1_step
+    from tacmamba.temporal_discrimination import TemporalDiscriminator
+    from tacmamba.train_config import build_model
+    from tactile_data.errors import TactileDataError
+    cfg = replace(TINY, batch_size=1, use_augmentation=False)
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    disc = TemporalDiscriminator(model.feature_dim)
+    opt = torch.optim.Adam([*model.parameters(), *disc.parameters()], lr=1e-3)
+    # one window in four holds a boundary: every step still trains (on that window)
+    for step in range(6):
+        loss, acc, n = stage1_step(cfg, model, disc, opt, _pool_with_boundaries(4, 1), step)
+        assert np.isfinite(loss) and n == 1
+    with pytest.raises(TactileDataError, match="no phase boundary"):
+        stage1_step(cfg, model, disc, opt, _pool_with_boundaries(4, 0), 0)
