@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from integer_step import IntegerStep, KernelInputError, ReferenceStep, Stream, encode_image, quantize_input
-from integer_step.image_format import image_crc32
 from integer_step.image_layout import flash_weight_bytes, ram_state_bytes
 
 
@@ -103,11 +102,18 @@ def test_sizes(default_image):
 def test_pinned_default_image_and_feature(default_image):
     """Regression pin of the export stage. Changes when the quantizer, the calibration data, the encoder's
     initialisation, the image format or the integer arithmetic change; update the numbers only on purpose
-    (and say why in the commit)."""
+    (and say why in the commit).
+
+    Not pinned: the image's CRC. Its float sections (the dequantisation scales) come from a float calibration
+    whose last bits differ between CPU / library stacks (the same code gave two CRCs on two machines), while the
+    integer step below gave the same numbers on both; the scales are pinned to a relative 1e-5 instead."""
     from encoder_export.calibration import tactile_streams
 
     blob = encode_image(default_image)
-    assert (len(blob), image_crc32(blob)) == (33072, 0x9203825A)
+    assert (len(blob), len(default_image.sections)) == (33072, 109)
+    np.testing.assert_allclose(default_image.sections["act.scales"][:4],
+                               [1.3182213e-05, 8.9464020e-06, 6.8840159e-06, 3.5384094e-04], rtol=1e-5)
+    np.testing.assert_allclose(default_image.sections["L1.ssm.nu"][:3], [1.0, 0.18994449, 0.17626619], rtol=1e-5)
     k = IntegerStep(default_image)
     xq = quantize_input(tactile_streams(1, 300, 1, seed=7)[0])
     st = k.init_state(1)
